@@ -1,0 +1,3 @@
+from lopf.cli import app
+
+app(prog_name="lopf")

@@ -1,0 +1,119 @@
+"""Typed, strict configuration: one model per component, unknown keys rejected, YAML files of overrides.
+
+`load_config(path)` starts from the defaults and applies only what the file states; an unknown or invalid
+key raises ConfigError naming the key and the file. `dump_config(cfg)` writes every key with its
+description; `configs/default.yaml` is exactly `dump_config(LopfConfig())`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from lopf.errors import ConfigError
+from lopf.sensors import SENSORS
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class SourceConfig(Strict):
+    sensor: str = Field(
+        "vlp16", description=f"model of raw Velodyne packets (pcap, VelodyneScan, UDP): {' | '.join(SENSORS)}"
+    )
+    return_mode: Literal["both", "strongest", "last"] = Field(
+        "both", description="returns kept from dual-return streams: both (identical pairs once) | strongest | last"
+    )
+    rate_hz: float = Field(10.0, gt=0, description="frame rate of folders whose file names carry no time stamp")
+    data_port: int = Field(2368, ge=1, le=65535, description="UDP port of Velodyne data packets")
+    position_port: int = Field(8308, ge=1, le=65535, description="UDP port of Velodyne position packets")
+
+    @field_validator("sensor")
+    @classmethod
+    def _known_sensor(cls, v: str) -> str:
+        if v.lower() not in SENSORS:
+            raise ValueError(f"unknown sensor {v!r}; known: {', '.join(SENSORS)}")
+        return v.lower()
+
+
+class VizConfig(Strict):
+    color_by: Literal["height", "intensity", "ring"] = Field("height", description="point colours in rerun")
+    point_radius_m: float = Field(0.02, gt=0, description="point size in rerun")
+
+
+class LopfConfig(Strict):
+    source: SourceConfig = Field(default_factory=SourceConfig)
+    viz: VizConfig = Field(default_factory=VizConfig)
+
+
+def load_config(path: str | Path | None = None, overrides: dict | None = None) -> LopfConfig:
+    """The defaults, updated by a YAML file of overrides and then by `overrides` (a nested dict)."""
+    data: dict = {}
+    where = "defaults"
+    if path is not None:
+        where = str(path)
+        try:
+            data = yaml.safe_load(Path(path).read_text()) or {}
+        except OSError as err:
+            raise ConfigError(f"{path}: cannot read config: {err.strerror or err}") from None
+        except yaml.YAMLError as err:
+            raise ConfigError(f"{path}: not valid YAML: {_yaml_reason(err)}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: a config file must be a mapping of sections, got {type(data).__name__}")
+    if overrides:
+        data = _merge(data, overrides)
+        where = f"{where} + command-line options"
+    try:
+        return LopfConfig.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(f"{where}: {_first_problem(err)}") from None
+
+
+def dump_config(cfg: LopfConfig) -> str:
+    """YAML of every key, each with its description as a comment."""
+    lines = ["# lopf configuration: every key with its default. A config file needs only the keys it changes."]
+    for section in type(cfg).model_fields:
+        lines.append(f"{section}:")
+        model = getattr(cfg, section)
+        for key, info in type(model).model_fields.items():
+            value = yaml.safe_dump(getattr(model, key), default_flow_style=True).strip()
+            value = value.removesuffix("\n...").removesuffix(" ...").strip()
+            comment = f"  # {info.description}" if info.description else ""
+            lines.append(f"  {key}: {value}{comment}")
+    return "\n".join(lines) + "\n"
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _first_problem(err: ValidationError) -> str:
+    e = err.errors()[0]
+    key = ".".join(str(p) for p in e["loc"])
+    if e["type"] == "extra_forbidden":
+        return f"unknown key '{key}'" + _allowed(e["loc"])
+    msg = e["msg"].removeprefix("Value error, ")
+    return f"{key}: {msg} (got {e.get('input')!r})"
+
+
+def _allowed(loc: tuple) -> str:
+    model: type[BaseModel] = LopfConfig
+    for part in loc[:-1]:
+        annotation = model.model_fields[part].annotation
+        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+            return ""
+        model = annotation
+    return f"; allowed here: {', '.join(model.model_fields)}"
+
+
+def _yaml_reason(err: yaml.YAMLError) -> str:
+    mark = getattr(err, "problem_mark", None)
+    problem = getattr(err, "problem", None) or str(err)
+    return f"{problem} at line {mark.line + 1}" if mark else problem
