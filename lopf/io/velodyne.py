@@ -1,0 +1,249 @@
+"""Velodyne data packets: decoding (vectorised over whole rotations), rotation assembly, and encoding.
+
+A data packet is 1206 bytes: 12 blocks of (flag 0xFFEE, azimuth in 0.01°, 32 × (distance, reflectivity)),
+a µs time stamp (from the top of the hour), a return-mode byte and a product byte. Rotations are cut at the
+azimuth wrap, block by block, as VeloView does. The configured sensor decides the geometry; a product byte that
+disagrees is reported, not trusted (real VLP-16 captures carry the HDL-32E byte).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lopf.points import make_points
+from lopf.sensors import PRODUCT_NAMES, Sensor
+from lopf.types import Frame
+
+log = logging.getLogger(__name__)
+
+PACKET_SIZE = 1206
+BLOCK_FLAG = 0xEEFF  # bytes FF EE read as little-endian uint16
+STRONGEST, LAST, DUAL = 0x37, 0x38, 0x39
+RETURN_MODE_NAMES = {STRONGEST: "strongest", LAST: "last", DUAL: "dual"}
+HOUR_US = 3_600_000_000
+
+_BLOCK = np.dtype([("flag", "<u2"), ("azimuth", "<u2"), ("ch", [("dist", "<u2"), ("refl", "u1")], (32,))])
+PACKET_DTYPE = np.dtype([("blocks", _BLOCK, (12,)), ("stamp_us", "<u4"), ("mode", "u1"), ("product", "u1")])
+assert PACKET_DTYPE.itemsize == PACKET_SIZE
+
+
+def packet_problem(payload: bytes | memoryview) -> str | None:
+    """Why a datagram is not a Velodyne data packet, or None when it is one."""
+    if len(payload) != PACKET_SIZE:
+        return f"{len(payload)} bytes, not {PACKET_SIZE}"
+    flags = np.frombuffer(payload, dtype="<u2", count=600)[::50]
+    if np.any(flags != BLOCK_FLAG):
+        return "a data block does not start with 0xFFEE"
+    if payload[1204] not in RETURN_MODE_NAMES:
+        return f"unknown return-mode byte 0x{payload[1204]:02x}"
+    return None
+
+
+@dataclass
+class Rotation:
+    """The packets of one rotation: blocks [first_block, 12) of the first packet ... [0, end_block) of the last."""
+
+    index: int
+    packets: list[bytes] = field(default_factory=list)
+    stamps_ns: list[int] = field(default_factory=list)
+    first_block: int = 0
+    end_block: int = 12
+
+
+class PacketDecoder:
+    """Turns the packets of a rotation into a Frame of the standard point fields."""
+
+    def __init__(self, sensor: Sensor, return_mode: str = "both", frame_id: str = "velodyne"):
+        self.sensor, self.return_mode, self.frame_id = sensor, return_mode, frame_id
+        laser = np.arange(32) % sensor.lasers_per_firing
+        elev = np.radians(np.asarray(sensor.elevations_deg))[laser]
+        self._cos_el, self._sin_el = np.cos(elev), np.sin(elev)
+        self._v_off = np.asarray(sensor.vertical_offsets_m)[laser]
+        self._ring = sensor.ring_of_laser()[laser]
+        self._slot_us = sensor.slot_offsets_us()
+        self._slot_frac = self._slot_us / sensor.block_duration_us
+        self._az_offset = np.asarray(sensor.azimuth_offsets_deg)[laser] * 100.0
+        self.product_warned: set[int] = set()
+
+    def decode(self, rot: Rotation) -> Frame:
+        pk = np.frombuffer(b"".join(rot.packets), dtype=PACKET_DTYPE)
+        self._check_product(pk)
+        blocks = pk["blocks"]
+        dual = pk["mode"] == DUAL
+        az = blocks["azimuth"].astype(np.float64)  # (P, 12), 0.01°
+        diff = _azimuth_steps(az, dual)
+        az_slot = az[:, :, None] + diff[:, :, None] * self._slot_frac + self._az_offset
+        az_rad = np.radians(np.mod(az_slot, 36000.0) * 0.01)
+        dist = blocks["ch"]["dist"]
+        keep = dist > 0
+        keep[0, : rot.first_block] = False
+        keep[-1, rot.end_block :] = False
+        keep &= self._return_mask(dist, dual)
+        r = dist[keep].astype(np.float64) * self.sensor.distance_resolution_m
+        a = az_rad[keep]
+        cos_el, sin_el, v_off = (
+            np.broadcast_to(v, dist.shape)[keep] for v in (self._cos_el, self._sin_el, self._v_off)
+        )
+        xy = r * cos_el - v_off * sin_el
+        xyz = np.stack([xy * np.cos(a), -xy * np.sin(a), r * sin_el + v_off * cos_el], axis=1)
+        t_us = self._times_us(pk, dual)[keep]
+        t0 = self._times_us(pk[:1], dual[:1])[0, rot.first_block, 0]
+        points = make_points(
+            xyz,
+            intensity=blocks["ch"]["refl"][keep].astype(np.float32),
+            ring=np.broadcast_to(self._ring, dist.shape)[keep],
+            t=((t_us - t0) * 1e-6).astype(np.float32),
+        )
+        block_us = (rot.first_block // (2 if dual[0] else 1)) * self.sensor.block_duration_us
+        stamp_ns = rot.stamps_ns[0] + int(round(block_us * 1e3))
+        return Frame(
+            points=points, stamp_ns=stamp_ns, index=rot.index, frame_id=self.frame_id, name=f"rotation {rot.index}"
+        )
+
+    def _times_us(self, pk: np.ndarray, dual: np.ndarray) -> np.ndarray:
+        """(P, 12, 32) firing time of every slot in µs, from the first packet's device time stamp."""
+        rel = np.mod(pk["stamp_us"].astype(np.int64) - int(pk["stamp_us"][0]), HOUR_US).astype(np.float64)
+        block = np.arange(12)
+        block_idx = np.where(dual[:, None], block // 2, block)
+        return rel[:, None, None] + block_idx[:, :, None] * self.sensor.block_duration_us + self._slot_us[None, None, :]
+
+    def _return_mask(self, dist: np.ndarray, dual: np.ndarray) -> np.ndarray:
+        """Which returns of dual-return packets to keep: even blocks hold the last, odd the strongest return."""
+        mask = np.ones(dist.shape, dtype=bool)
+        if not dual.any():
+            return mask
+        odd = np.zeros(12, dtype=bool)
+        odd[1::2] = True
+        if self.return_mode == "last":
+            mask[dual] &= ~odd[None, :, None]
+        elif self.return_mode == "strongest":
+            mask[dual] &= odd[None, :, None]
+        else:  # both: the strongest return once when it is the last return too
+            same = np.zeros(dist.shape, dtype=bool)
+            same[:, 1::2] = dist[:, 1::2] == dist[:, 0::2]
+            mask &= ~(same & dual[:, None, None])
+        return mask
+
+    def _check_product(self, pk: np.ndarray) -> None:
+        for product in np.unique(pk["product"]):
+            product = int(product)
+            if product != self.sensor.product_id and product not in self.product_warned:
+                self.product_warned.add(product)
+                log.warning(
+                    "packets carry product byte 0x%02x (%s) but the configured sensor is %s; decoding "
+                    "as %s (set source.sensor if that is wrong)",
+                    product,
+                    PRODUCT_NAMES.get(product, "unknown"),
+                    self.sensor.name,
+                    self.sensor.name,
+                )
+
+
+def _azimuth_steps(az: np.ndarray, dual: np.ndarray) -> np.ndarray:
+    """(P, 12) azimuth advance over one block (firing sequence pair for dual), in 0.01°.
+
+    The last block of a packet takes the step before it; a step across a gap in the data (a sensor with a
+    restricted field of view, lost packets) takes the packet's median step instead of spanning the gap.
+    """
+    single = _steps(az)
+    pairs = np.repeat(_steps(az[:, 0::2]), 2, axis=1)
+    return np.where(dual[:, None], pairs, single)
+
+
+def _steps(az: np.ndarray) -> np.ndarray:
+    step = np.mod(np.diff(az, axis=1), 36000.0)
+    step = np.concatenate([step, step[:, -1:]], axis=1)
+    median = np.median(step, axis=1, keepdims=True)
+    return np.where(step > 2 * median + 5, median, step)
+
+
+class RotationAssembler:
+    """Collects data packets and hands back each rotation when the azimuth wraps."""
+
+    def __init__(self):
+        self.current = Rotation(index=0)
+        self.last_azimuth = -1
+        self.n_rotations = 0
+
+    def add(self, payload: bytes, stamp_ns: int) -> Rotation | None:
+        """Add one valid data packet; returns the rotation it completed, if any."""
+        az = np.frombuffer(payload, dtype="<u2", count=600)[1::50]
+        prev = np.concatenate([[self.last_azimuth], az[:-1]])
+        wraps = np.flatnonzero(az < prev)
+        self.last_azimuth = int(az[-1])
+        done = None
+        if len(wraps):
+            split = int(wraps[0])
+            if split > 0:  # the blocks before the wrap end the current rotation
+                self.current.packets.append(payload)
+                self.current.stamps_ns.append(stamp_ns)
+                self.current.end_block = split
+            if self.current.packets:
+                done = self.current
+                self.n_rotations += 1
+            self.current = Rotation(index=self.n_rotations, first_block=split)
+        self.current.packets.append(payload)
+        self.current.stamps_ns.append(stamp_ns)
+        return done
+
+    def finish(self) -> Rotation | None:
+        """The last, partial rotation (None when empty)."""
+        done, self.current = self.current, Rotation(index=self.n_rotations + 1)
+        if not done.packets:
+            return None
+        self.n_rotations += 1
+        return done
+
+
+def assemble(packets: Iterable[tuple[bytes, int]]) -> Iterator[Rotation]:
+    """Rotations from (valid data packet, stamp_ns) pairs, the last partial one included."""
+    asm = RotationAssembler()
+    for payload, stamp_ns in packets:
+        rot = asm.add(payload, stamp_ns)
+        if rot is not None:
+            yield rot
+    rot = asm.finish()
+    if rot is not None:
+        yield rot
+
+
+def decode_range(
+    rotations: Iterable[Rotation], decoder: PacketDecoder, start: int = 0, stop: int | None = None
+) -> Iterator[Frame]:
+    """Decode only the rotations with start <= index < stop."""
+    for rot in rotations:
+        if stop is not None and rot.index >= stop:
+            return
+        if rot.index >= start:
+            yield decoder.decode(rot)
+
+
+def encode_packets(
+    sensor: Sensor,
+    azimuth_cdeg: np.ndarray,
+    distance_m: np.ndarray,
+    intensity: np.ndarray,
+    stamp_us: np.ndarray,
+    mode: int = STRONGEST,
+) -> list[bytes]:
+    """Data packets from per-block azimuths (B,) in 0.01°, (B, 32) distances (0 = no return) and intensities,
+    and per-packet device µs stamps (B/12,). B must be a multiple of 12."""
+    n_blocks = len(azimuth_cdeg)
+    if n_blocks % 12:
+        raise ValueError(f"{n_blocks} blocks is not a whole number of packets (12 blocks each)")
+    pk = np.zeros(n_blocks // 12, dtype=PACKET_DTYPE)
+    blocks = pk["blocks"].reshape(-1)
+    blocks["flag"] = BLOCK_FLAG
+    blocks["azimuth"] = np.mod(np.round(azimuth_cdeg), 36000).astype(np.uint16)
+    counts = np.round(np.asarray(distance_m) / sensor.distance_resolution_m)
+    blocks["ch"]["dist"] = np.clip(counts, 0, 65535).astype(np.uint16)
+    blocks["ch"]["refl"] = np.clip(np.round(intensity), 0, 255).astype(np.uint8)
+    pk["blocks"] = blocks.reshape(-1, 12)
+    pk["stamp_us"] = np.mod(np.asarray(stamp_us, dtype=np.int64), HOUR_US)
+    pk["mode"] = mode
+    pk["product"] = sensor.product_id
+    return [p.tobytes() for p in pk]
