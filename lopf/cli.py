@@ -1,0 +1,303 @@
+"""The `lopf` command line."""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from lopf import __version__
+from lopf.errors import LopfError
+
+app = typer.Typer(
+    name="lopf",
+    no_args_is_help=True,
+    add_completion=False,
+    rich_markup_mode="rich",
+    help="LiDAR-only person following: detect, track and follow one person with a 3D LiDAR.",
+)
+
+log = logging.getLogger("lopf")
+
+SourceArg = Annotated[
+    Path,
+    typer.Argument(
+        help="A recording: a folder of .pcd/.ply/.npy/.bin frames, one such "
+        "file, a ROS 1 .bag, a ROS 2 bag folder, or a .pcap."
+    ),
+]
+TopicOpt = Annotated[
+    str | None,
+    typer.Option("--topic", "-t", help="Bag topic (default: the only point-cloud topic).", rich_help_panel="Input"),
+]
+FormatOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--format",
+        "-f",
+        help="Source kind when the path does not tell: folder, bag, pcap, pcd, ply, npy, kitti-bin, nuscenes-bin.",
+        rich_help_panel="Input",
+    ),
+]
+ConfigOpt = Annotated[
+    Path | None, typer.Option("--config", "-c", help="YAML file of config overrides.", rich_help_panel="Input")
+]
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"lopf {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def main(
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Show the version and exit.")
+    ] = False,
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log debug messages.")] = False,
+) -> None:
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_LowerLevelFormatter("lopf: %(levelname)s: %(message)s"))
+    logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, handlers=[handler], force=True)
+    logging.getLogger("lopf").setLevel(logging.DEBUG if verbose else logging.INFO)
+
+
+class _LowerLevelFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        record.levelname = record.levelname.lower()
+        return super().format(record)
+
+
+def user_errors(fn):
+    """Turn a user's mistake into one clear line and exit code 2; Ctrl-C into exit code 130."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except LopfError as err:
+            typer.echo(f"lopf: error: {err}", err=True)
+            raise typer.Exit(2) from None
+        except KeyboardInterrupt:
+            typer.echo("lopf: interrupted", err=True)
+            raise typer.Exit(130) from None
+
+    return wrapper
+
+
+def _open(source: Path, topic, fmt, config):
+    from lopf.config import load_config
+    from lopf.io import open_source
+
+    cfg = load_config(config)
+    return open_source(source, topic=topic, kind=fmt, config=cfg.source), cfg
+
+
+def _progress(total: int | None, label: str):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(
+        TextColumn(label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        disable=not sys.stderr.isatty(),
+        transient=True,
+    )
+
+
+@app.command()
+@user_errors
+def info(
+    source: SourceArg,
+    topic: TopicOpt = None,
+    fmt: FormatOpt = None,
+    config: ConfigOpt = None,
+    as_json: Annotated[
+        bool, typer.Option("--json", help="Print JSON, with every frame's index, stamp and point count.")
+    ] = False,
+) -> None:
+    """What a recording holds: kind, topics, fields, sensor, frames.
+
+    [dim]Example: lopf info capture.pcap --json[/dim]
+    """
+    src, _ = _open(source, topic, fmt, config)
+    with src:
+        frames = [{"index": f.index, "stamp_ns": f.stamp_ns, "n_points": len(f)} for f in src]
+        desc = src.describe()
+        desc.update(n_frames=len(frames), skipped=dict(src.skipped))
+    if as_json:
+        typer.echo(json.dumps({**desc, "frames": frames}, indent=2, default=str))
+        return
+    for key, value in desc.items():
+        if key == "topics":
+            value = ", ".join(f"{t['topic']} ({t['type']})" for t in value)
+        typer.echo(f"{key:>14}: {value}")
+    if frames:
+        n = [f["n_points"] for f in frames]
+        span = (frames[-1]["stamp_ns"] - frames[0]["stamp_ns"]) * 1e-9
+        typer.echo(f"{'duration':>14}: {span:.3f} s")
+        typer.echo(f"{'points/frame':>14}: min {min(n)}, median {sorted(n)[len(n) // 2]}, max {max(n)}")
+
+
+@app.command("dump-config")
+@user_errors
+def dump_config_cmd(config: ConfigOpt = None) -> None:
+    """Print the configuration (the defaults, or a file's overrides applied) as YAML."""
+    from lopf.config import dump_config, load_config
+
+    typer.echo(dump_config(load_config(config)), nl=False)
+
+
+@app.command()
+@user_errors
+def run(
+    source: SourceArg,
+    config: ConfigOpt = None,
+    labels: Annotated[
+        Path | None,
+        typer.Option(
+            "--labels",
+            "-l",
+            help="Ground truth: labels.jsonl, a KITTI folder, OpenPCDet/L-CAS txt folder, nuScenes JSON.",
+            rich_help_panel="Input",
+        ),
+    ] = None,
+    label_format: Annotated[
+        str | None,
+        typer.Option(
+            "--label-format", help="lopf, kitti, openpcdet, lcas, nuscenes (default: guessed).", rich_help_panel="Input"
+        ),
+    ] = None,
+    topic: TopicOpt = None,
+    fmt: FormatOpt = None,
+    out: Annotated[
+        Path,
+        typer.Option("--out", "-o", help="Folder under which a new results folder is made.", rich_help_panel="Output"),
+    ] = Path("results"),
+    rrd: Annotated[
+        Path | None, typer.Option("--rrd", help="Write a rerun recording to this file.", rich_help_panel="Output")
+    ] = None,
+    start: Annotated[int, typer.Option("--start", min=0, help="First frame index.")] = 0,
+    n_frames: Annotated[int | None, typer.Option("--n-frames", "-n", min=1, help="Number of frames.")] = None,
+) -> None:
+    """Run lopf on a recording and write a new results folder.
+
+    [dim]Example: lopf run recording.bag --topic /velodyne_points --labels labels/ --rrd run.rrd[/dim]
+    """
+    from lopf.driver import OfflineRun
+    from lopf.io.labels import read_labels
+    from lopf.io.results import new_results_dir
+
+    src, cfg = _open(source, topic, fmt, config)
+    with src:
+        gt = None
+        if labels is not None:
+            gt = read_labels(labels, _frame_names(src), label_format)
+        folder = new_results_dir(out, source.stem or "run")
+        job = OfflineRun(src, cfg, folder, rrd=rrd, labels=gt, start=start, n_frames=n_frames)
+        total = _remaining(src, start, n_frames)
+        with _progress(total, "frames") as bar:
+            task = bar.add_task("run", total=total)
+            summary = job.run(progress=lambda k: bar.advance(task, k))
+    _print_summary(summary)
+
+
+def _frame_names(src) -> list[str]:
+    """Names that label files are matched against: file names for folders, else frame indices."""
+    files = getattr(src, "files", None)
+    return [p.name for p in files] if files else [f"{i:06d}" for i in range(src.n_frames or 0)]
+
+
+def _remaining(src, start: int, n_frames: int | None) -> int | None:
+    n = src.n_frames if src.kind in ("folder", "bag") else None
+    if n is None:
+        return n_frames
+    n = max(n - start, 0)
+    return n if n_frames is None else min(n, n_frames)
+
+
+def _print_summary(summary) -> None:
+    for name, value in summary.table():
+        typer.echo(f"{name:>28}: {value}")
+    labels = summary.metrics.get("labels")
+    if labels:
+        typer.echo(
+            f"{'labelled frames':>28}: {labels['frames_labelled']} of {labels['frames_in_run']}, "
+            f"{labels['persons']} person boxes"
+        )
+    typer.echo(f"results: {summary.folder}")
+    if summary.rrd is not None:
+        typer.echo(f"recording: {summary.rrd}  (open it with: rerun {summary.rrd})")
+
+
+@app.command()
+@user_errors
+def convert(
+    source: SourceArg,
+    out: Annotated[
+        Path,
+        typer.Argument(
+            help="OUT.bag: ROS 1 bag; OUT.db3 / OUT.mcap: ROS 2 bag folder OUT; anything else: a folder of PCD files."
+        ),
+    ],
+    topic: TopicOpt = None,
+    fmt: FormatOpt = None,
+    config: ConfigOpt = None,
+    out_topic: Annotated[str, typer.Option("--out-topic", help="Topic of the written bag.")] = "/points",
+    start: Annotated[int, typer.Option("--start", min=0, help="First frame index.")] = 0,
+    n_frames: Annotated[int | None, typer.Option("--n-frames", "-n", min=1, help="Number of frames.")] = None,
+) -> None:
+    """Convert a recording to a PCD folder or a ROS 1 / ROS 2 bag of PointCloud2.
+
+    [dim]Example: lopf convert capture.pcap capture.mcap[/dim]
+    """
+    from lopf.io.writers import write_frames
+
+    src, _ = _open(source, topic, fmt, config)
+    with src:
+        stop = None if n_frames is None else start + n_frames
+        n = write_frames(src.frames(start, stop), out, topic=out_topic)
+    typer.echo(f"wrote {n} frames to {out}")
+    for reason, count in src.skipped.items():
+        typer.echo(f"skipped: {count} {reason}")
+
+
+@app.command()
+@user_errors
+def demo(
+    out: Annotated[
+        Path, typer.Option("--out", "-o", help="Folder under which the demo's results folder is made.")
+    ] = Path("results"),
+    seconds: Annotated[float, typer.Option("--seconds", min=1.0, max=600.0, help="Length of the scene.")] = 10.0,
+) -> None:
+    """Run lopf end to end on a built-in simulated scene: a VLP-16 in a room with two people walking.
+
+    The scene is recorded as a real sensor's packet capture, then read back, run and written to a results
+    folder with a rerun recording.
+    """
+    from lopf.config import load_config
+    from lopf.driver import OfflineRun
+    from lopf.io import open_source
+    from lopf.io.labels import read_labels
+    from lopf.io.results import new_results_dir
+    from lopf.sensors import VLP16
+    from lopf.sim.capture import record_capture
+    from lopf.sim.world import demo_room
+
+    folder = new_results_dir(out, "demo")
+    pcap, labels_path = folder / "input" / "demo.pcap", folder / "input" / "labels.jsonl"
+    pcap.parent.mkdir()
+    typer.echo(f"simulating {seconds:g} s of a VLP-16 in a room with two people ...")
+    record_capture(demo_room(), VLP16, pcap, labels_path, duration_s=seconds)
+    cfg = load_config()
+    with open_source(pcap, config=cfg.source) as src:
+        gt = read_labels(labels_path, [f"{i:06d}" for i in range(src.n_frames)], "lopf")
+        summary = OfflineRun(src, cfg, folder, rrd=folder / "run.rrd", labels=gt).run()
+    _print_summary(summary)

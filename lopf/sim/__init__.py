@@ -1,0 +1,1 @@
+"""Simulated spinning-LiDAR worlds with exact ground truth."""

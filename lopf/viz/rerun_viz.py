@@ -1,0 +1,59 @@
+"""Rerun recordings. Entity paths mirror the frames: `world/lidar` is the sensor in the world and
+`world/lidar/points` its scan; `world/detections`, `world/tracks`, `world/target` and `world/robot` sit beside
+it. Two timelines: `sensor_time` (the frame's stamp) and `frame` (its index)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lopf.config import VizConfig
+from lopf.types import Frame, FrameResult
+
+# Anchors of a perceptually ordered colour map (blue -> cyan -> green -> yellow -> red).
+_ANCHORS = np.array(
+    [[48, 18, 59], [40, 120, 230], [30, 200, 190], [120, 240, 90], [240, 200, 40], [220, 80, 20], [122, 4, 3]],
+    dtype=np.float64,
+)
+
+
+def colormap(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """(N, 3) uint8 colours of values scaled from [lo, hi]."""
+    s = np.clip((np.asarray(values, np.float64) - lo) / max(hi - lo, 1e-9), 0, 1) * (len(_ANCHORS) - 1)
+    i = np.minimum(s.astype(int), len(_ANCHORS) - 2)
+    f = (s - i)[:, None]
+    return ((1 - f) * _ANCHORS[i] + f * _ANCHORS[i + 1]).astype(np.uint8)
+
+
+class RerunVisualizer:
+    def __init__(self, path: Path, cfg: VizConfig):
+        import rerun as rr
+
+        self.rr, self.cfg = rr, cfg
+        self.rec = rr.RecordingStream("lopf")
+        self.rec.save(str(path))
+        self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    def log_frame(self, frame: Frame, result: FrameResult) -> None:
+        rr, rec = self.rr, self.rec
+        rec.set_time("frame", sequence=frame.index)
+        rec.set_time("sensor_time", timestamp=frame.stamp_ns * 1e-9)
+        pose = result.T_world_sensor
+        rec.log("world/lidar", rr.Transform3D(translation=pose[:3, 3], mat3x3=pose[:3, :3]))
+        rec.log(
+            "world/lidar/points",
+            rr.Points3D(frame.xyz, colors=self._colors(frame.points), radii=self.cfg.point_radius_m),
+        )
+
+    def _colors(self, points: np.ndarray) -> np.ndarray:
+        by = self.cfg.color_by
+        if by == "intensity" and "intensity" in points.dtype.names:
+            return colormap(points["intensity"], 0, 100)
+        if by == "ring" and "ring" in points.dtype.names:
+            return colormap(points["ring"], 0, max(int(points["ring"].max(initial=0)), 1))
+        return colormap(points["z"], -2.0, 2.0)
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
