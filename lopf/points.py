@@ -69,21 +69,25 @@ def standardize(raw: np.ndarray, stamp_ns: int | None = None) -> tuple[np.ndarra
     missing = [a for a in XYZ if a not in names]
     if missing:
         raise ValueError(f"no {'/'.join(missing)} field (fields: {', '.join(raw.dtype.names or ()) or 'none'})")
-    raw = raw[finite_mask(raw, [names[a] for a in XYZ])]
-    cols = {a: raw[names[a]] for a in XYZ}
+    keep = finite_mask(raw, [names[a] for a in XYZ])
+    if not keep.all():  # index field by field: copying the whole record would copy its padding too
+        keep = np.flatnonzero(keep)
+    else:
+        keep = slice(None)
+    cols = {a: raw[names[a]][keep] for a in XYZ}
     taken = {names[a] for a in XYZ}
     for std, aliases in ALIASES.items():
         for alias in aliases:
             if alias in names and names[alias] not in taken and raw.dtype[names[alias]].shape == ():
-                cols[std] = raw[names[alias]]
+                cols[std] = raw[names[alias]][keep]
                 taken.add(names[alias])
                 break
     if "t" in cols:
         cols["t"], stamp_ns = _relative_times(cols["t"], stamp_ns)
     for name in raw.dtype.names:
         if name not in taken and name != "_" and name.lower() not in STANDARD_FIELDS:
-            cols[name] = raw[name]
-    out = np.empty(len(raw), dtype=[(k, STANDARD_FIELDS.get(k, v.dtype), v.shape[1:]) for k, v in cols.items()])
+            cols[name] = raw[name][keep]
+    out = np.empty(len(cols["x"]), dtype=[(k, STANDARD_FIELDS.get(k, v.dtype), v.shape[1:]) for k, v in cols.items()])
     for k, v in cols.items():
         out[k] = v
     return out, stamp_ns

@@ -36,9 +36,10 @@ def cloud_to_array(msg) -> np.ndarray:
             f"data holds {len(data)} bytes, less than {height} rows × {width} points of "
             f"{step} bytes (row_step {row_step})"
         )
+    if height == 1 or row_step == width * step:
+        return data[: height * width * step].view(dtype)  # a view: standardize copies what it keeps
     rows = np.lib.stride_tricks.as_strided(data, shape=(height, width * step), strides=(row_step, 1))
-    packed = np.ascontiguousarray(rows).reshape(-1)
-    return packed.view(dtype).copy()
+    return np.ascontiguousarray(rows).reshape(-1).view(dtype)
 
 
 def array_to_cloud_fields(points: np.ndarray):

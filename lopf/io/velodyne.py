@@ -9,6 +9,7 @@ disagrees is reported, not trusted (real VLP-16 captures carry the HDL-32E byte)
 from __future__ import annotations
 
 import logging
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
@@ -35,12 +36,16 @@ def packet_problem(payload: bytes | memoryview) -> str | None:
     """Why a datagram is not a Velodyne data packet, or None when it is one."""
     if len(payload) != PACKET_SIZE:
         return f"{len(payload)} bytes, not {PACKET_SIZE}"
-    flags = np.frombuffer(payload, dtype="<u2", count=600)[::50]
-    if np.any(flags != BLOCK_FLAG):
+    payload = bytes(payload)
+    if payload[0:1200:100] != _FLAG_LO or payload[1:1200:100] != _FLAG_HI:
         return "a data block does not start with 0xFFEE"
     if payload[1204] not in RETURN_MODE_NAMES:
         return f"unknown return-mode byte 0x{payload[1204]:02x}"
     return None
+
+
+_FLAG_LO, _FLAG_HI = b"\xff" * 12, b"\xee" * 12
+_AZIMUTHS = struct.Struct("<" + "H98x" * 12)  # the 12 block azimuths, from byte 2
 
 
 @dataclass
@@ -171,13 +176,16 @@ class RotationAssembler:
 
     def add(self, payload: bytes, stamp_ns: int) -> Rotation | None:
         """Add one valid data packet; returns the rotation it completed, if any."""
-        az = np.frombuffer(payload, dtype="<u2", count=600)[1::50]
-        prev = np.concatenate([[self.last_azimuth], az[:-1]])
-        wraps = np.flatnonzero(az < prev)
-        self.last_azimuth = int(az[-1])
+        azimuths = _AZIMUTHS.unpack_from(payload, 2)
+        split, prev = None, self.last_azimuth
+        for j, az in enumerate(azimuths):
+            if az < prev:
+                split = j
+                break
+            prev = az
+        self.last_azimuth = azimuths[-1]
         done = None
-        if len(wraps):
-            split = int(wraps[0])
+        if split is not None:
             if split > 0:  # the blocks before the wrap end the current rotation
                 self.current.packets.append(payload)
                 self.current.stamps_ns.append(stamp_ns)
