@@ -197,7 +197,7 @@ def run(
 
     src, cfg = _open(source, topic, fmt, config)
     with src:
-        gt = None
+        gt = getattr(src, "ground_truth", None)  # a simulated source knows its own
         if labels is not None:
             gt = read_labels(labels, _frame_names(src), label_format)
         folder = new_results_dir(out, source.stem or "run")
@@ -271,33 +271,83 @@ def convert(
 
 @app.command()
 @user_errors
+def simulate(
+    scenario: Annotated[
+        str | None, typer.Argument(help="A scenario of the suite (see --list), or a scenario YAML file to replay.")
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="New (or empty) folder to write.")] = None,
+    seed: Annotated[int, typer.Option("--seed", "-s", help="Seed of the scenario (an integer).")] = 0,
+    frames: Annotated[
+        int | None, typer.Option("--frames", "-n", min=1, help="Number of frames (default: the scenario's).")
+    ] = None,
+    sensor: Annotated[
+        str, typer.Option("--sensor", help="vlp16, puck-hires, vlp32c, hdl32e, hdl64e, os1-64.")
+    ] = "vlp16",
+    rate: Annotated[float, typer.Option("--rate", min=5.0, max=20.0, help="Spin rate in Hz.")] = 10.0,
+    mount_height: Annotated[
+        float | None, typer.Option("--mount-height", min=0.2, max=3.0, help="Sensor height above the ground, m.")
+    ] = None,
+    fmt: Annotated[str, typer.Option("--format", "-f", help="pcd, bag1, bag2 or pcap.")] = "pcd",
+    list_: Annotated[bool, typer.Option("--list", help="List the scenarios and exit.")] = False,
+) -> None:
+    """Simulate a scenario: a spinning LiDAR's frames with exact labels (labels.jsonl, scenario.yaml).
+
+    [dim]Example: lopf simulate crossing --seed 3 --out data/crossing-3 --format bag2[/dim]
+    """
+    from lopf.sensors import get_sensor
+    from lopf.sim.record import record
+    from lopf.sim.scenario import load_scenario
+    from lopf.sim.suite import SUITE, make_scenario
+
+    if list_:
+        for name, entry in SUITE.items():
+            typer.echo(f"{name:16} {entry.frames:5d} frames  {entry.description}")
+        return
+    if scenario is None or out is None:
+        raise LopfError("name a scenario (lopf simulate --list) and an output folder (--out)")
+    get_sensor(sensor)
+    if scenario.endswith((".yaml", ".yml")):
+        spec = load_scenario(Path(scenario))
+        if frames:
+            spec.frames = frames
+    else:
+        spec = make_scenario(scenario, seed, frames, sensor, rate, mount_height)
+    with _progress(spec.frames, spec.name) as bar:
+        task = bar.add_task("sim", total=spec.frames)
+        path = record(spec, out, fmt, progress=lambda k: bar.advance(task, k))
+    typer.echo(f"wrote {spec.frames} frames of {spec.name} (seed {spec.seed}) to {path}")
+    typer.echo(f"labels: {out / 'labels.jsonl'}  scenario: {out / 'scenario.yaml'}")
+
+
+@app.command()
+@user_errors
 def demo(
     out: Annotated[
         Path, typer.Option("--out", "-o", help="Folder under which the demo's results folder is made.")
     ] = Path("results"),
     seconds: Annotated[float, typer.Option("--seconds", min=1.0, max=600.0, help="Length of the scene.")] = 10.0,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the scene.")] = 0,
 ) -> None:
-    """Run lopf end to end on a built-in simulated scene: a VLP-16 in a room with two people walking.
+    """Run lopf end to end on a built-in simulated scene: a VLP-16 on a robot trailing one of three people
+    among the furniture of a room.
 
-    The scene is recorded as a real sensor's packet capture, then read back, run and written to a results
-    folder with a rerun recording.
+    The scene is recorded as a real sensor's packet capture (with its labels), read back, run, and written to a
+    results folder with a rerun recording.
     """
     from lopf.config import load_config
     from lopf.driver import OfflineRun
     from lopf.io import open_source
     from lopf.io.labels import read_labels
     from lopf.io.results import new_results_dir
-    from lopf.sensors import VLP16
-    from lopf.sim.capture import record_capture
-    from lopf.sim.world import demo_room
+    from lopf.sim.record import record
+    from lopf.sim.suite import make_scenario
 
     folder = new_results_dir(out, "demo")
-    pcap, labels_path = folder / "input" / "demo.pcap", folder / "input" / "labels.jsonl"
-    pcap.parent.mkdir()
-    typer.echo(f"simulating {seconds:g} s of a VLP-16 in a room with two people ...")
-    record_capture(demo_room(), VLP16, pcap, labels_path, duration_s=seconds)
+    spec = make_scenario("cluttered-3", seed=seed, frames=int(seconds * 10))
+    typer.echo(f"simulating {seconds:g} s of a VLP-16 trailing one of three people in a furnished room ...")
+    pcap = record(spec, folder / "input", "pcap")
     cfg = load_config()
     with open_source(pcap, config=cfg.source) as src:
-        gt = read_labels(labels_path, [f"{i:06d}" for i in range(src.n_frames)], "lopf")
+        gt = read_labels(folder / "input" / "labels.jsonl", [f"{i:06d}" for i in range(src.n_frames)], "lopf")
         summary = OfflineRun(src, cfg, folder, rrd=folder / "run.rrd", labels=gt).run()
     _print_summary(summary)

@@ -14,7 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from lopf.errors import ConfigError
-from lopf.sensors import SENSORS
+from lopf.sensors import PACKET_SENSORS
 
 
 class Strict(BaseModel):
@@ -23,7 +23,7 @@ class Strict(BaseModel):
 
 class SourceConfig(Strict):
     sensor: str = Field(
-        "vlp16", description=f"model of raw Velodyne packets (pcap, VelodyneScan, UDP): {' | '.join(SENSORS)}"
+        "vlp16", description=f"model of raw Velodyne packets (pcap, VelodyneScan, UDP): {' | '.join(PACKET_SENSORS)}"
     )
     return_mode: Literal["both", "strongest", "last"] = Field(
         "both", description="returns kept from dual-return streams: both (identical pairs once) | strongest | last"
@@ -35,8 +35,8 @@ class SourceConfig(Strict):
     @field_validator("sensor")
     @classmethod
     def _known_sensor(cls, v: str) -> str:
-        if v.lower() not in SENSORS:
-            raise ValueError(f"unknown sensor {v!r}; known: {', '.join(SENSORS)}")
+        if v.lower() not in PACKET_SENSORS:
+            raise ValueError(f"unknown sensor {v!r}; known: {', '.join(PACKET_SENSORS)}")
         return v.lower()
 
 

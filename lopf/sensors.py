@@ -1,8 +1,10 @@
-"""Spinning-LiDAR models: beam geometry and, for Velodyne sensors, the data-packet layout and firing timing.
+"""Spinning-LiDAR models: beam geometry, firing timing, range limits and noise, and for the Velodyne sensors
+lopf decodes, the data-packet layout.
 
-Numbers are the manufacturers' (Velodyne VLP-16, Puck Hi-Res, VLP-32C and HDL-32E user manuals): laser
-elevations and azimuth offsets indexed by laser id (the order inside a data block), and the firing timing
-that places each return in time and azimuth.
+Numbers are the manufacturers' (Velodyne VLP-16, Puck Hi-Res, VLP-32C, HDL-32E and HDL-64E S2 manuals, the
+Ouster OS1-64 datasheet): laser elevations and azimuth offsets indexed by laser id (the order inside a data
+block), the firing timing that places each return in time and azimuth, and the accuracy that sets the
+simulator's range noise (σ = half the stated typical accuracy).
 """
 
 from __future__ import annotations
@@ -26,8 +28,16 @@ class Sensor:
     laser_spacing_us: float  # time between consecutive laser slots of one firing
     lasers_per_step: int  # lasers that fire together (the VLP-32C fires in pairs)
     firing_cycle_us: float  # time of one firing sequence, including recharge
-    product_id: int  # factory byte 1205 of a data packet
+    product_id: int | None  # factory byte 1205 of a data packet; None: lopf does not decode its packets
     max_range_m: float
+    min_range_m: float = 0.4
+    range_noise_m: float = 0.015  # σ of the range error
+    dropout: float = 0.01  # fraction of returns lost at random
+    columns_per_rotation: int | None = None  # fixed azimuth columns (Ouster); None: from firing_cycle_us
+
+    @property
+    def decodes_packets(self) -> bool:
+        return self.product_id is not None
 
     @property
     def n_rings(self) -> int:
@@ -43,6 +53,17 @@ class Sensor:
         rings = np.empty(len(order), dtype=np.uint16)
         rings[order] = np.arange(len(order), dtype=np.uint16)
         return rings
+
+    def firing_period_us(self, rate_hz: float) -> float:
+        """Time between consecutive firing sequences (azimuth columns) at a spin rate."""
+        if self.columns_per_rotation:
+            return 1e6 / (rate_hz * self.columns_per_rotation)
+        return self.firing_cycle_us
+
+    def laser_offsets_us(self) -> np.ndarray:
+        """(lasers_per_firing,) firing time of each laser within its firing sequence."""
+        laser = np.arange(self.lasers_per_firing)
+        return (laser // self.lasers_per_step) * self.laser_spacing_us
 
     def slot_offsets_us(self) -> np.ndarray:
         """(32,) firing time of each channel slot of a data block, from the block's first firing."""
@@ -81,7 +102,7 @@ HDL32E = Sensor(
     azimuth_offsets_deg=(0.0,) * 32,
     vertical_offsets_m=(0.0,) * 32,
     distance_resolution_m=0.002, lasers_per_firing=32, firings_per_block=1, laser_spacing_us=1.152,
-    lasers_per_step=1, firing_cycle_us=46.08, product_id=0x21, max_range_m=100.0,
+    lasers_per_step=1, firing_cycle_us=46.08, product_id=0x21, max_range_m=100.0, range_noise_m=0.01,
 )
 
 VLP32C = Sensor(
@@ -95,9 +116,32 @@ VLP32C = Sensor(
     distance_resolution_m=0.004, lasers_per_firing=32, firings_per_block=1, laser_spacing_us=2.304,
     lasers_per_step=2, firing_cycle_us=55.296, product_id=0x28, max_range_m=200.0,
 )
+
+# Simulated only (lopf reads their point clouds, not their packets).
+HDL64E = Sensor(
+    name="hdl64e",
+    elevations_deg=tuple(np.round(np.concatenate([np.linspace(2.0, -8.33, 32), np.linspace(-8.83, -24.33, 32)]),
+                                  3).tolist()),
+    azimuth_offsets_deg=(0.0,) * 64,
+    vertical_offsets_m=(0.0,) * 64,
+    distance_resolution_m=0.002, lasers_per_firing=64, firings_per_block=1, laser_spacing_us=1.5,
+    lasers_per_step=2, firing_cycle_us=48.0, product_id=None, max_range_m=120.0, min_range_m=0.9,
+    range_noise_m=0.01,
+)
+
+OS1_64 = Sensor(
+    name="os1-64",
+    elevations_deg=tuple(np.round(np.linspace(16.6, -16.6, 64), 3).tolist()),
+    azimuth_offsets_deg=(0.0,) * 64,
+    vertical_offsets_m=(0.0,) * 64,
+    distance_resolution_m=0.001, lasers_per_firing=64, firings_per_block=1, laser_spacing_us=0.0,
+    lasers_per_step=1, firing_cycle_us=97.656, product_id=None, max_range_m=120.0, min_range_m=0.3,
+    range_noise_m=0.015, columns_per_rotation=1024,
+)
 # fmt: on
 
-SENSORS = {s.name: s for s in (VLP16, PUCK_HIRES, VLP32C, HDL32E)}
+SENSORS = {s.name: s for s in (VLP16, PUCK_HIRES, VLP32C, HDL32E, HDL64E, OS1_64)}
+PACKET_SENSORS = {name: s for name, s in SENSORS.items() if s.decodes_packets}
 PRODUCT_NAMES = {
     0x21: "HDL-32E",
     0x22: "VLP-16",
@@ -108,8 +152,10 @@ PRODUCT_NAMES = {
 }
 
 
-def get_sensor(name: str) -> Sensor:
+def get_sensor(name: str, packets: bool = False) -> Sensor:
+    """A sensor by name; with `packets`, only those whose data packets lopf decodes."""
+    known = PACKET_SENSORS if packets else SENSORS
     try:
-        return SENSORS[name.lower()]
+        return known[name.lower()]
     except KeyError:
-        raise ConfigError(f"unknown sensor {name!r}; known: {', '.join(SENSORS)}") from None
+        raise ConfigError(f"unknown sensor {name!r}; known: {', '.join(known)}") from None

@@ -125,11 +125,12 @@ def test_run_with_labels_writes_metrics(tmp_path: Path):
 def test_demo_runs_end_to_end(tmp_path: Path):
     proc = run_lopf("demo", "--seconds", 2, "--out", tmp_path)
     folder = next(tmp_path.iterdir())
-    assert (folder / "run.rrd").is_file() and (folder / "input" / "demo.pcap").is_file()
+    assert (folder / "run.rrd").is_file() and (folder / "input" / "cluttered-3.pcap").is_file()
+    assert (folder / "input" / "scenario.yaml").is_file()
     assert len(read_csv(folder / "frames.csv")) >= 20
     assert "open it with: rerun" in proc.stdout
     metrics = json.loads((folder / "metrics.json").read_text())["labels"]
-    assert metrics["persons"] >= 40 and metrics["person_points_median"] > 100
+    assert metrics["persons"] >= 3 * 19 and metrics["person_points_median"] > 100
 
 
 @pytest.mark.parametrize(

@@ -1,7 +1,8 @@
 """Sources of frames behind one registry: `open_source(path)` guesses the kind from the path, or is told.
 
-Kinds: `folder` (a folder of frame files, or one file), `bag` (ROS 1 / ROS 2), `pcap` (Velodyne packets);
-a frame-file format (pcd, ply, npy, kitti-bin, nuscenes-bin) names a folder of that format.
+Kinds: `folder` (a folder of frame files, or one file), `bag` (ROS 1 / ROS 2), `pcap` (Velodyne packets),
+`sim` (a simulated scenario: `sim:NAME[:SEED]` or a scenario YAML); a frame-file format (pcd, ply, npy,
+kitti-bin, nuscenes-bin) names a folder of that format.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ SOURCES = {
     "folder": "lopf.io.folder:FolderSource",
     "bag": "lopf.io.bag:BagSource",
     "pcap": "lopf.io.pcap:PcapSource",
+    "sim": "lopf.io.sim_source:SimSource",
 }
 KINDS = (*SOURCES, *FRAME_FORMATS)
 
@@ -27,6 +29,8 @@ __all__ = ["KINDS", "SOURCES", "Source", "guess_kind", "open_source"]
 
 def guess_kind(path: Path) -> str:
     """The source kind a path looks like."""
+    if str(path).startswith("sim:"):
+        return "sim"
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
             return "bag"
@@ -59,11 +63,13 @@ def open_source(
     kind = kind or guess_kind(path)
     if kind not in KINDS:
         raise SourceError(f"unknown source format {kind!r}; known: {', '.join(KINDS)}")
+    if kind == "sim":
+        return source_class("sim")(path)
     if not path.exists():
         raise SourceError(f"{path}: no such file or folder")
     if topic is not None and kind != "bag":
         raise SourceError(f"{path}: --topic applies to bags, and this is a {kind} source")
-    sensor = get_sensor(config.sensor)
+    sensor = get_sensor(config.sensor, packets=True)
     if kind == "bag":
         return source_class("bag")(path, topic=topic, sensor=sensor, return_mode=config.return_mode)
     if kind == "pcap":

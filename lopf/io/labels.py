@@ -157,29 +157,33 @@ def _read_lopf(path: Path, frame_names: list[str]) -> Labels:
         if not line.strip():
             continue
         try:
-            rec = json.loads(line)
-            i = int(rec["frame"])
-            objects = [
-                LabelBox(
-                    center_m=np.asarray(o["center"], float),
-                    size_m=np.asarray(o["size"], float),
-                    yaw_rad=float(o.get("yaw", 0.0)),
-                    cls=normalize_class(o["class"]),
-                    id=int(o.get("id", -1)),
-                    num_points=o.get("num_points"),
-                    target=bool(o.get("target", False)),
-                    raw_class=o["class"],
-                )
-                for o in rec.get("objects", [])
-            ]
-            pose = np.asarray(rec["sensor_pose"], float).reshape(4, 4) if rec.get("sensor_pose") else None
+            lf = label_frame(json.loads(line))
         except (ValueError, KeyError, TypeError) as err:
             raise LabelError(f"{path}: line {lineno}: not a lopf label record ({type(err).__name__}: {err})") from None
-        if not 0 <= i < len(frame_names):
-            unmatched.append(f"frame {i}")
+        if not 0 <= lf.frame < len(frame_names):
+            unmatched.append(f"frame {lf.frame}")
             continue
-        frames[i] = LabelFrame(frame=i, objects=objects, stamp_ns=rec.get("stamp_ns"), sensor_pose=pose)
+        frames[lf.frame] = lf
     return Labels(path, "lopf", frames, unmatched)
+
+
+def label_frame(rec: dict) -> LabelFrame:
+    """One labels.jsonl record as a LabelFrame."""
+    objects = [
+        LabelBox(
+            center_m=np.asarray(o["center"], float),
+            size_m=np.asarray(o["size"], float),
+            yaw_rad=float(o.get("yaw", 0.0)),
+            cls=normalize_class(o["class"]),
+            id=int(o.get("id", -1)),
+            num_points=o.get("num_points"),
+            target=bool(o.get("target", False)),
+            raw_class=o["class"],
+        )
+        for o in rec.get("objects", [])
+    ]
+    pose = np.asarray(rec["sensor_pose"], float).reshape(4, 4) if rec.get("sensor_pose") else None
+    return LabelFrame(frame=int(rec["frame"]), objects=objects, stamp_ns=rec.get("stamp_ns"), sensor_pose=pose)
 
 
 def _read_nuscenes(path: Path, frame_names: list[str]) -> Labels:

@@ -1,7 +1,5 @@
-"""A world of static meshes and moving actors, cast into an open3d RaycastingScene at any time.
-
-Geometry id k of the scene is `self.reflectivity[k]` bright; actor boxes give the ground truth of each frame.
-"""
+"""A world: uneven ground, static things and walking people, cast into two raycasting scenes — the static one
+built once, the people re-posed for every chunk of a sweep."""
 
 from __future__ import annotations
 
@@ -9,110 +7,96 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-
-def box_mesh(size, center):
-    import open3d as o3d
-
-    m = o3d.geometry.TriangleMesh.create_box(*size)
-    m.translate(np.asarray(center, float) - np.asarray(size, float) / 2)
-    return m
+from lopf.sim.meshes import Mesh, Scene, merge
+from lopf.sim.people import Person
+from lopf.sim.props import CLASS_CODE
 
 
 @dataclass
-class Actor:
-    """Something that moves along waypoints at a constant speed, looping."""
+class Ground:
+    """z = slope · (x, y) + Σ amplitude · sin(k · (x, y) + phase): tilted, gently uneven ground."""
 
-    id: int
+    slope: tuple[float, float] = (0.0, 0.0)
+    waves: list[tuple[float, float, float, float]] = field(default_factory=list)  # (amplitude, kx, ky, phase)
+    reflectivity: float = 25.0
+
+    def z(self, x, y) -> np.ndarray:
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        z = self.slope[0] * x + self.slope[1] * y
+        for a, kx, ky, ph in self.waves:
+            z = z + a * np.sin(kx * x + ky * y + ph)
+        return z
+
+    def gradient(self, x: float, y: float, h: float = 0.05) -> tuple[float, float]:
+        return (
+            (float(self.z(x + h, y)) - float(self.z(x - h, y))) / (2 * h),
+            (float(self.z(x, y + h)) - float(self.z(x, y - h))) / (2 * h),
+        )
+
+    def mesh(self, extent: tuple[float, float, float, float], step: float = 0.5) -> Mesh:
+        x0, x1, y0, y1 = extent
+        xs = np.arange(x0, x1 + step / 2, step)
+        ys = np.arange(y0, y1 + step / 2, step)
+        gx, gy = np.meshgrid(xs, ys, indexing="ij")
+        v = np.stack([gx, gy, self.z(gx, gy)], -1).reshape(-1, 3)
+        nx, ny = len(xs), len(ys)
+        i, j = np.meshgrid(np.arange(nx - 1), np.arange(ny - 1), indexing="ij")
+        a = (i * ny + j).reshape(-1)
+        b, c, d = a + ny, a + 1, a + ny + 1
+        tris = np.concatenate([np.stack([a, b, d], 1), np.stack([a, d, c], 1)]).astype(np.int32)
+        return Mesh(v, tris, np.full(len(tris), self.reflectivity))
+
+
+@dataclass
+class Thing:
+    """A static object placed in the world, with its ground-truth box (centre, size, yaw)."""
+
+    instance: int
     cls: str
-    size: tuple[float, float, float]  # length, width, height
-    waypoints: np.ndarray  # (K, 2) ground positions, looped
-    speed_mps: float
-    reflectivity: float = 40.0
-    target: bool = False
+    mesh: Mesh  # in the world
+    yaw: float
 
-    def position(self, t_s: float) -> tuple[np.ndarray, float]:
-        """(xy, heading) at time t."""
-        pts = np.vstack([self.waypoints, self.waypoints[:1]])
-        seg = np.diff(pts, axis=0)
-        lengths = np.linalg.norm(seg, axis=1)
-        s = (t_s * self.speed_mps) % lengths.sum()
-        k = int(np.searchsorted(np.cumsum(lengths), s, side="right"))
-        k = min(k, len(seg) - 1)
-        f = (s - (np.cumsum(lengths)[k] - lengths[k])) / max(lengths[k], 1e-9)
-        return pts[k] + f * seg[k], float(np.arctan2(seg[k, 1], seg[k, 0]))
 
-    def mesh(self, t_s: float, ground_z: float):
-        import open3d as o3d
-
-        xy, heading = self.position(t_s)
-        l, w, h = self.size
-        if self.cls == "person":  # a body and a head
-            body = o3d.geometry.TriangleMesh.create_cylinder(radius=w / 2, height=h * 0.85, resolution=16)
-            body.translate([0, 0, h * 0.425])
-            head = o3d.geometry.TriangleMesh.create_sphere(radius=h * 0.065, resolution=10)
-            head.translate([0, 0, h * 0.92])
-            m = body + head
-        else:
-            m = box_mesh(self.size, (0, 0, h / 2))
-        m.rotate(m.get_rotation_matrix_from_xyz((0, 0, heading)), center=(0, 0, 0))
-        m.translate([xy[0], xy[1], ground_z])
-        return m
-
-    def box(self, t_s: float, ground_z: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """(centre, size, yaw) of the actor's box in the world."""
-        xy, heading = self.position(t_s)
-        return np.array([xy[0], xy[1], ground_z + self.size[2] / 2]), np.asarray(self.size, float), heading
+def oriented_box(vertices: np.ndarray, yaw: float, margin: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """The box around vertices whose x axis points along yaw: (centre, size, yaw)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = np.stack(
+        [c * vertices[:, 0] + s * vertices[:, 1], -s * vertices[:, 0] + c * vertices[:, 1], vertices[:, 2]], 1
+    )
+    lo, hi = local.min(0) - margin, local.max(0) + margin
+    mid = (lo + hi) / 2
+    center = np.array([c * mid[0] - s * mid[1], s * mid[0] + c * mid[1], mid[2]])
+    return center, hi - lo, yaw
 
 
 @dataclass
 class World:
-    static: list = field(default_factory=list)  # (legacy open3d mesh, reflectivity)
-    actors: list[Actor] = field(default_factory=list)
-    ground_z: float = 0.0
+    ground: Ground
+    extent: tuple[float, float, float, float]  # x0, x1, y0, y1 of the ground
+    things: list[Thing] = field(default_factory=list)
+    people: list[Person] = field(default_factory=list)
+    _static: Scene | None = None
 
-    def scene(self, t_s: float):
-        """(RaycastingScene of the world at time t, reflectivity per geometry id)."""
-        import open3d as o3d
+    @property
+    def static_scene(self) -> Scene:
+        if self._static is None:
+            meshes = [self.ground.mesh(self.extent)] + [t.mesh for t in self.things]
+            self._static = Scene(
+                meshes,
+                [0] + [t.instance for t in self.things],
+                [CLASS_CODE["ground"]] + [CLASS_CODE[t.cls] for t in self.things],
+            )
+        return self._static
 
-        scene = o3d.t.geometry.RaycastingScene()
-        refl = []
-        for mesh, r in self.static:
-            scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(mesh))
-            refl.append(r)
-        for a in self.actors:
-            scene.add_triangles(o3d.t.geometry.TriangleMesh.from_legacy(a.mesh(t_s, self.ground_z)))
-            refl.append(a.reflectivity)
-        return scene, np.asarray(refl, dtype=np.float64)
+    def people_at(self, times: np.ndarray) -> list[tuple[Scene, dict]]:
+        """Per time: (Scene of the people then, {id: (mesh vertices in the world, heading)})."""
+        posed = [p.posed(times, self.ground.z) for p in self.people]
+        out = []
+        for k in range(len(np.atleast_1d(times))):
+            meshes = [posed[j][k][0] for j in range(len(self.people))]
+            bodies = {p.id: (posed[j][k][0].vertices, posed[j][k][1]) for j, p in enumerate(self.people)}
+            out.append((Scene(meshes, [p.id for p in self.people], [CLASS_CODE["person"]] * len(self.people)), bodies))
+        return out
 
-
-def demo_room() -> World:
-    """A 10 m × 8 m room with furniture, a person walking a loop (the target) and one crossing it."""
-    w = World(ground_z=0.0)
-    w.static.append((box_mesh((10.0, 8.0, 0.02), (0, 0, -0.01)), 20.0))  # floor
-    for size, center in (
-        ((10.0, 0.2, 2.6), (0, 4.1, 1.3)),
-        ((10.0, 0.2, 2.6), (0, -4.1, 1.3)),
-        ((0.2, 8.4, 2.6), (5.1, 0, 1.3)),
-        ((0.2, 8.4, 2.6), (-5.1, 0, 1.3)),
-    ):
-        w.static.append((box_mesh(size, center), 60.0))  # walls
-    for size, center in (
-        ((1.2, 0.6, 0.75), (3.5, 2.8, 0.375)),
-        ((0.5, 0.5, 1.0), (-3.0, -2.5, 0.5)),
-        ((0.3, 0.3, 2.6), (2.0, -1.5, 1.3)),
-        ((0.8, 2.0, 1.8), (-4.4, 1.5, 0.9)),
-    ):
-        w.static.append((box_mesh(size, center), 35.0))  # table, box, pillar, shelf
-    loop = np.array([[2.0, 0.0], [3.5, 1.5], [1.0, 2.8], [-2.0, 2.0], [-3.0, -1.0], [0.5, -2.5]])
-    w.actors.append(Actor(id=1, cls="person", size=(0.35, 0.45, 1.75), waypoints=loop, speed_mps=1.0, target=True))
-    w.actors.append(
-        Actor(
-            id=2,
-            cls="person",
-            size=(0.3, 0.4, 1.65),
-            waypoints=np.array([[-4, -3.5], [4, 3.2]]),
-            speed_mps=0.8,
-            reflectivity=25.0,
-        )
-    )
-    return w
+    def merged_static(self) -> Mesh:
+        return merge([self.ground.mesh(self.extent)] + [t.mesh for t in self.things])

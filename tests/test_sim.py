@@ -1,0 +1,328 @@
+"""The simulator against physics, the real VLP-16 reference table, the real pedestrian clusters, and itself."""
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from conftest import run_lopf, shared
+
+from lopf.io import open_source
+from lopf.io.labels import LabelBox, read_labels
+from lopf.sensors import get_sensor
+from lopf.sim.layout import random_body
+from lopf.sim.scenario import PersonSpec, RobotSpec, ScenarioSpec, load_scenario
+from lopf.sim.simulator import Simulation
+from lopf.sim.suite import SUITE, make_scenario
+
+# DESIGN.md §5: points on one person and visible height, real VLP-16 about 0.9 m high, 10 Hz
+REFERENCE = {
+    (0.8, 1.5): (1345, 0.76),
+    (1.5, 2.0): (910, 0.99),
+    (2.0, 3.0): (648, 1.23),
+    (3.0, 4.5): (422, 1.67),
+    (4.5, 7.0): (165, 1.6),
+}
+
+
+def one_person(
+    d: float,
+    bearing: float,
+    heading: float,
+    walking: bool,
+    seed: int,
+    sensor="vlp16",
+    mount=0.9,
+    rate=10.0,
+    height=None,
+) -> ScenarioSpec:
+    rng = np.random.default_rng(seed)
+    x, y = d * np.cos(bearing), d * np.sin(bearing)
+    body = random_body(rng) | {"carry": "none"}
+    if height:
+        body["height_m"] = height
+    path = [(x, y), (x + 3 * np.cos(heading), y + 3 * np.sin(heading))] if walking else [(x, y)]
+    person = PersonSpec(id=1, path=path, speeds=[1.2] if walking else [], pauses=[0.0] * len(path), **body)
+    return ScenarioSpec(
+        name="probe",
+        seed=seed,
+        sensor=sensor,
+        rate_hz=rate,
+        frames=1,
+        extent=(-30, 30, -30, 30),
+        people=[person],
+        robot=RobotSpec(mount_height_m=mount),
+        target_id=1,
+    )
+
+
+def test_person_points_and_visible_height_match_the_real_vlp16_table():
+    rng = np.random.default_rng(11)
+    for (lo, hi), (ref_points, ref_height) in REFERENCE.items():
+        n, height = [], []
+        for k in range(16):
+            spec = one_person(
+                rng.uniform(lo, hi), rng.uniform(-np.pi, np.pi), rng.uniform(-np.pi, np.pi), walking=k % 2 == 0, seed=k
+            )
+            frame, _ = Simulation(spec).frame(0)
+            z = frame.points["z"][frame.points["instance"] == 1]
+            n.append(len(z))
+            height.append(np.percentile(z, 99) - np.percentile(z, 1))
+        # close range (where a follower's target is) within 20%; farther out within the shapes' spread
+        tolerance = 0.2 if hi <= 2.0 else 0.4
+        assert abs(np.median(n) / ref_points - 1) < tolerance, (lo, hi, np.median(n), ref_points)
+        assert abs(np.median(height) - ref_height) < 0.2, (lo, hi, np.median(height), ref_height)
+
+
+def test_real_kitti_pedestrians_scaled_to_their_sensor():
+    """The two KITTI pedestrians (HDL-64E 1.73 m up): our people at their distance and height, same sensor."""
+    root = shared("kitti-object-openpcdet-pr653/training")
+    src = open_source(root / "velodyne")
+    labels = read_labels(root, [p.name for p in src.files])
+    for frame in src:
+        for box in labels.get(frame.index).objects:
+            if not box.is_person:
+                continue
+            real = int(box.contains(frame.xyz).sum())
+            d = float(np.hypot(*box.center_m[:2]))
+            sims = []
+            for seed in range(8):
+                spec = one_person(
+                    d,
+                    float(np.arctan2(box.center_m[1], box.center_m[0])),
+                    seed * 0.8,
+                    seed % 2 == 0,
+                    seed,
+                    sensor="hdl64e",
+                    mount=1.73,
+                    height=float(box.size_m[2]),
+                )
+                f, _ = Simulation(spec).frame(0)
+                sims.append(int((f.points["instance"] == 1).sum()))
+            assert 0.5 < np.median(sims) / real < 1.6, (d, real, sims)
+
+
+def test_close_partial_views_are_what_a_follower_sees():
+    """Trailing the target, the robot sees it at 1-2 m most of the time, and then only a 0.5-1.1 m slice."""
+    for name in ("room-single", "cluttered-3", "campus-follow"):
+        sim = Simulation(make_scenario(name, seed=5, frames=300))
+        close, heights = 0, []
+        frames = range(0, 300, 15)
+        for i in frames:
+            frame, label = sim.frame(i)
+            target = next(o for o in label["objects"] if o["target"])
+            d = np.hypot(*target["center"][:2])
+            if 1.0 <= d <= 2.0 and target["num_points"] > 50:
+                close += 1
+                z = frame.points["z"][frame.points["instance"] == 1]
+                heights.append(np.percentile(z, 99) - np.percentile(z, 1))
+        assert close >= 0.6 * len(frames), name
+        assert 0.5 < np.median(heights) < 1.1, name
+
+
+@pytest.mark.parametrize("name", list(SUITE))
+def test_every_scenario_starts_as_a_following_task(name: str):
+    """At the start the target is the nearest person, in front of the robot, within 3 m, and seen."""
+    spec = make_scenario(name, seed=21, frames=1)
+    _, label = Simulation(spec).frame(0)
+    people = [o for o in label["objects"] if o["class"] == "person"]
+    target = next(o for o in people if o["target"])
+    d = {o["id"]: np.hypot(*o["center"][:2]) for o in people}
+    assert d[target["id"]] < 3.0 and d[target["id"]] == min(d.values())
+    assert abs(np.arctan2(target["center"][1], target["center"][0])) < np.radians(40)
+    assert target["num_points"] > 100
+    assert len(people) == len(spec.people) and sum(o["target"] for o in people) == 1
+
+
+@pytest.mark.parametrize("name", ["cluttered-4", "side-by-side", "campus-follow", "crossing"])
+def test_labels_agree_with_the_points(name: str):
+    """Every point of a person or a compact thing lies in that object's box, and num_points counts them."""
+    sim = Simulation(make_scenario(name, seed=3, frames=40))
+    for i in (0, 17, 39):
+        frame, label = sim.frame(i)
+        inst = frame.points["instance"]
+        for o in label["objects"]:
+            mine = inst == o["id"]
+            assert o["num_points"] == int(mine.sum())
+            if mine.sum() == 0 or (o["class"] != "person" and max(o["size"]) > 3.0):
+                continue  # long walls are scanned over the whole sweep, from a moving robot
+            box = LabelBox(np.array(o["center"]), np.array(o["size"]), o["yaw"], o["class"])
+            inside = box.contains(frame.xyz[mine]).mean()
+            assert inside >= (0.995 if o["class"] == "person" else 0.98), (name, i, o["class"], inside)
+
+
+def target_points(name: str, frames, seed=2) -> dict[int, int]:
+    sim = Simulation(make_scenario(name, seed=seed))
+    out = {}
+    for i in frames:
+        _, label = sim.frame(i)
+        out[i] = next(o for o in label["objects"] if o["target"])["num_points"]
+    return out
+
+
+def runs_of_zero(counts: dict[int, int]) -> list[int]:
+    """Lengths (in frames) of the runs where the target gets no points."""
+    runs, current = [], 0
+    for i in sorted(counts):
+        if counts[i] == 0:
+            current += 1
+        elif current:
+            runs.append(current)
+            current = 0
+    return runs + ([current] if current else [])
+
+
+def test_occlusion_hides_the_target_fully_for_one_to_three_seconds():
+    counts = target_points("occlusion", range(0, 200))
+    hidden = runs_of_zero(counts)
+    assert len(hidden) == 1 and 10 <= hidden[0] <= 30, hidden
+    assert counts[0] > 300 and counts[199] > 100  # seen before and after
+
+
+def test_leave_reenter_target_is_out_of_view_five_seconds_and_returns():
+    counts = target_points("leave-reenter", range(0, 400, 2))
+    hidden = [2 * r for r in runs_of_zero(counts)]
+    assert max(hidden) >= 50, hidden
+    assert counts[398] > 100
+
+
+def test_ground_rings_follow_the_beam_geometry(tmp_path: Path):
+    sensor = get_sensor("vlp16")
+    for mount in (0.5, 0.9):
+        spec = make_scenario("corridor-range", seed=1, frames=1, mount_height_m=mount)
+        frame, _ = Simulation(spec).frame(0)
+        ground = frame.points[frame.points["class"] == 0]
+        rings = sensor.ring_of_laser()
+        for laser, elev in enumerate(sensor.elevations_deg):
+            if elev >= 0:
+                continue
+            r = ground[ground["ring"] == rings[laser]]
+            expect = mount / np.tan(np.radians(-elev))
+            if expect > 8:  # farther, the corridor's walls leave too little floor in view
+                continue
+            assert len(r) > 40
+            assert np.median(np.hypot(r["x"], r["y"])) == pytest.approx(expect, rel=0.03), (mount, elev)
+        assert len(frame) > 20_000 and set(np.unique(frame.points["ring"])) == set(range(16))
+
+
+@pytest.mark.parametrize(
+    "sensor, rings, lo, hi",
+    [
+        ("vlp32c", 32, 30_000, 60_000),
+        ("hdl64e", 64, 60_000, 133_500),
+        ("os1-64", 64, 30_000, 65_600),
+        ("hdl32e", 32, 30_000, 70_000),
+    ],
+)
+def test_sensor_presets(sensor, rings, lo, hi):
+    frame, _ = Simulation(make_scenario("cluttered-3", seed=1, frames=1, sensor=sensor)).frame(0)
+    assert len(np.unique(frame.points["ring"])) == rings
+    assert lo < len(frame) < hi
+    assert 0.099 < frame.points["t"].max() <= 0.1002  # one turn
+
+
+def test_vibration_shakes_the_sensor():
+    sim = Simulation(make_scenario("vibration", seed=1, frames=30))
+    rolls = []
+    for t in np.linspace(0, 2, 40):
+        T = sim.robot.T_world_sensor(t)
+        rolls.append(np.degrees(np.arctan2(T[2, 1], T[2, 2])))
+    spec_roll = sim.spec.robot.vibration.roll_deg
+    assert np.ptp(rolls) > spec_roll  # the gait rolls the body both ways on top of the ground's slope
+
+
+def test_intensity_follows_reflectivity():
+    frame, _ = Simulation(make_scenario("campus-follow", seed=4, frames=1)).frame(0)
+    cls = frame.points["class"]
+    signs = frame.points["intensity"][cls == 12]  # retroreflective sign plates on their posts
+    assert signs.max() > 120 and np.median(frame.points["intensity"][cls == 0]) < 40
+
+
+def digest(folder: Path) -> dict[str, str]:
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.mark.parametrize("fmt", ["pcd", "bag1"])
+def test_same_seed_same_bytes(tmp_path: Path, fmt: str):
+    for k, seed in ((1, 4), (2, 4), (3, 5)):
+        run_lopf("simulate", "crossing", "--seed", seed, "--frames", 3, "--format", fmt, "--out", tmp_path / str(k))
+    assert digest(tmp_path / "1") == digest(tmp_path / "2")
+    assert digest(tmp_path / "1") != digest(tmp_path / "3")
+
+
+def test_simulated_output_reads_like_any_recording(tmp_path: Path):
+    out = tmp_path / "sim"
+    proc = run_lopf("simulate", "side-by-side", "--seed", 2, "--frames", 4, "--out", out)
+    assert "wrote 4 frames" in proc.stdout
+    frames = list(open_source(out))
+    assert len(frames) == 4
+    assert set(frames[0].points.dtype.names) == {"x", "y", "z", "intensity", "ring", "t", "instance", "class"}
+    labels = read_labels(out / "labels.jsonl", [f"{i:06d}" for i in range(4)])
+    assert all(sum(b.is_person for b in labels.get(i).objects) == 2 for i in range(4))
+    run_lopf("run", out, "--labels", out / "labels.jsonl", "--out", tmp_path / "res")
+    metrics = json.loads(next((tmp_path / "res").iterdir()).joinpath("metrics.json").read_text())["labels"]
+    assert metrics["persons"] == 8 and metrics["persons_without_points"] == 0
+    # the scenario file replays the same frames
+    spec = load_scenario(out / "scenario.yaml")
+    assert spec == make_scenario("side-by-side", seed=2, frames=4)
+    run_lopf("simulate", out / "scenario.yaml", "--out", tmp_path / "again")
+    assert digest(tmp_path / "again") == digest(out)
+
+
+@pytest.mark.parametrize("fmt", ["bag2", "pcap"])
+def test_bag_and_packet_output(tmp_path: Path, fmt: str):
+    run_lopf("simulate", "standing", "--frames", 3, "--format", fmt, "--out", tmp_path / "o")
+    path = tmp_path / "o" / ("standing" if fmt == "bag2" else "standing.pcap")
+    frames = list(open_source(path))
+    assert len(frames) >= 3 and all(len(f) > 15_000 for f in frames[:3])
+    if fmt == "pcap":  # the packet stream decodes into the same turns as the simulated sweeps
+        sim = Simulation(make_scenario("standing", frames=3))
+        for k in range(3):
+            sweep, _ = sim.frame(k)
+            assert abs(len(frames[k]) - len(sweep)) < 0.02 * len(sweep)
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["simulate", "nowhere", "--out", "{tmp}/a"], "unknown scenario 'nowhere'"),
+        (["simulate", "crossing", "--sensor", "lidar9000", "--out", "{tmp}/a"], "unknown sensor 'lidar9000'"),
+        (["simulate", "crossing", "--seed", "abc", "--out", "{tmp}/a"], "Invalid value for '--seed'"),
+        (["simulate", "crossing", "--format", "las", "--out", "{tmp}/a"], "unknown output format 'las'"),
+        (["simulate", "crossing", "--out", "{tmp}/full"], "exists and is not an empty folder"),
+        (["simulate", "{tmp}/bad.yaml", "--out", "{tmp}/a"], "bad.yaml: people.0.height_m"),
+        (["simulate", "crossing", "--fly", "--out", "{tmp}/a"], "No such option: --fly"),
+    ],
+)
+def test_simulate_bad_input(tmp_path: Path, args, needle):
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "mine.txt").write_text("keep me")
+    spec = make_scenario("crossing", frames=2)
+    doc = spec.model_dump(mode="json")
+    doc["people"][0]["height_m"] = 9.0
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(doc))
+    proc = run_lopf(*[a.format(tmp=tmp_path) for a in args], check=False)
+    assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
+    assert (tmp_path / "full" / "mine.txt").read_text() == "keep me"
+    assert not (tmp_path / "a").exists()
+
+
+def test_list_shows_the_suite():
+    out = run_lopf("simulate", "--list").stdout
+    for name in SUITE:
+        assert name in out
+
+
+def test_run_a_simulated_source_directly(tmp_path: Path):
+    proc = run_lopf("run", "sim:crossing:3", "--n-frames", 5, "--out", tmp_path)
+    assert "labelled frames: 5 of 5" in proc.stdout
+    metrics = json.loads(next(tmp_path.iterdir()).joinpath("metrics.json").read_text())["labels"]
+    assert metrics["frames_labelled"] == 5 and metrics["persons"] >= 5
+    bad = run_lopf("info", "sim:crossing:x", check=False)
+    assert bad.returncode == 2 and "the seed 'x' is not an integer" in bad.stderr
