@@ -27,6 +27,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	@sh scripts/setup_system.sh
 	$(BIN)/python scripts/bench_io.py
+	$(BIN)/python scripts/bench_sim.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

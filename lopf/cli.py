@@ -287,6 +287,9 @@ def simulate(
     mount_height: Annotated[
         float | None, typer.Option("--mount-height", min=0.2, max=3.0, help="Sensor height above the ground, m.")
     ] = None,
+    tilt: Annotated[
+        float | None, typer.Option("--tilt", min=-20.0, max=20.0, help="Sensor pitch, degrees (positive looks down).")
+    ] = None,
     fmt: Annotated[str, typer.Option("--format", "-f", help="pcd, bag1, bag2 or pcap.")] = "pcd",
     list_: Annotated[bool, typer.Option("--list", help="List the scenarios and exit.")] = False,
 ) -> None:
@@ -311,7 +314,7 @@ def simulate(
         if frames:
             spec.frames = frames
     else:
-        spec = make_scenario(scenario, seed, frames, sensor, rate, mount_height)
+        spec = make_scenario(scenario, seed, frames, sensor, rate, mount_height, tilt)
     with _progress(spec.frames, spec.name) as bar:
         task = bar.add_task("sim", total=spec.frames)
         path = record(spec, out, fmt, progress=lambda k: bar.advance(task, k))

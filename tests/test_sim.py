@@ -104,6 +104,32 @@ def test_real_kitti_pedestrians_scaled_to_their_sensor():
             assert 0.5 < np.median(sims) / real < 1.6, (d, real, sims)
 
 
+def test_real_nuscenes_pedestrians_scaled_to_their_sensor():
+    """nuScenes' pedestrians at 13-18 m (HDL-32E, 20 Hz, about 1.84 m up) are sparse; ours are as sparse."""
+    folder = shared("nuscenes-mini-frame-mmdet3d")
+    src = open_source(folder)
+    frame = next(iter(src))
+    labels = read_labels(folder / "annotations_lidar_frame.json", [p.name for p in src.files])
+    real, sim = [], []
+    for k, box in enumerate(b for b in labels.get(0).objects if b.is_person and 13 < np.hypot(*b.center_m[:2]) < 18):
+        real.append(int(box.contains(frame.xyz).sum()))
+        spec = one_person(
+            float(np.hypot(*box.center_m[:2])),
+            float(np.arctan2(box.center_m[1], box.center_m[0])),
+            k * 0.7,
+            k % 2 == 0,
+            k,
+            sensor="hdl32e",
+            mount=1.84,
+            rate=20.0,
+            height=float(box.size_m[2]),
+        )
+        f, _ = Simulation(spec).frame(0)
+        sim.append(int((f.points["instance"] == 1).sum()))
+    assert len(real) >= 6
+    assert 0.5 < np.median(sim) / np.median(real) < 2.0, (real, sim)  # some real ones are partly hidden
+
+
 def test_close_partial_views_are_what_a_follower_sees():
     """Trailing the target, the robot sees it at 1-2 m most of the time, and then only a 0.5-1.1 m slice."""
     for name in ("room-single", "cluttered-3", "campus-follow"):
@@ -150,7 +176,8 @@ def test_labels_agree_with_the_points(name: str):
                 continue  # long walls are scanned over the whole sweep, from a moving robot
             box = LabelBox(np.array(o["center"]), np.array(o["size"]), o["yaw"], o["class"])
             inside = box.contains(frame.xyz[mine]).mean()
-            assert inside >= (0.995 if o["class"] == "person" else 0.98), (name, i, o["class"], inside)
+            # a thing scanned across two sweep chunks while the robot turns is seen from two poses
+            assert inside >= (0.995 if o["class"] == "person" else 0.95), (name, i, o["class"], inside)
 
 
 def target_points(name: str, frames, seed=2) -> dict[int, int]:
@@ -326,3 +353,18 @@ def test_run_a_simulated_source_directly(tmp_path: Path):
     assert metrics["frames_labelled"] == 5 and metrics["persons"] >= 5
     bad = run_lopf("info", "sim:crossing:x", check=False)
     assert bad.returncode == 2 and "the seed 'x' is not an integer" in bad.stderr
+
+
+def test_scripted_robot_path_and_frozen_sweeps():
+    spec = make_scenario("crossing", seed=1, frames=3)
+    spec.robot = RobotSpec(
+        mode="path", start=(0.0, 0.0, 0.0), path=[(0.0, 0.0), (3.0, 0.0)], speeds=[1.0], pauses=[0.0, 0.0]
+    )
+    sim = Simulation(spec)
+    poses = [sim.frame(i)[1]["sensor_pose"] for i in range(3)]
+    assert [round(p[0][3], 2) for p in poses] == [0.0, 0.1, 0.2]  # 1 m/s at 10 Hz
+    moving, _ = sim.frame(1)
+    spec.sweep_motion = False
+    frozen, _ = Simulation(spec).frame(1)
+    # a moving sensor sees the wall ahead come nearer during the sweep; a frozen one does not
+    assert len(moving) != len(frozen) or not np.array_equal(moving.xyz, frozen.xyz)

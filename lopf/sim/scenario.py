@@ -87,6 +87,7 @@ class ScenarioSpec(Spec):
     sensor: str = "vlp16"
     rate_hz: float = Field(10.0, ge=5.0, le=20.0)
     frames: int = Field(300, ge=1)
+    sweep_motion: bool = Field(True, description="things and the robot move during a sweep (else once per frame)")
     extent: tuple[float, float, float, float] = (-10.0, 10.0, -10.0, 10.0)
     ground: GroundSpec = Field(default_factory=GroundSpec)
     walls: list[WallSpec] = Field(default_factory=list)

@@ -19,7 +19,8 @@ class Simulation:
         self.spec = spec
         self.world, self.robot = build(spec)
         self.sensor = get_sensor(spec.sensor)
-        self.lidar = SpinningLidar(self.sensor, spec.rate_hz, seed=spec.seed, noise=noise)
+        chunk_s = 0.025 if spec.sweep_motion else 1.0 / spec.rate_hz
+        self.lidar = SpinningLidar(self.sensor, spec.rate_hz, seed=spec.seed, noise=noise, chunk_s=chunk_s)
 
     def __len__(self) -> int:
         return self.spec.frames

@@ -175,7 +175,7 @@ def crossing(rng):
                 rng,
                 2 + k,
                 [(x, 3.6 * sgn), (x, -3.6 * sgn), (x + 0.3, 3.6 * sgn)],
-                rng.uniform(1.0, 1.6, 2).round(3).tolist(),
+                rng.uniform(1.0, 1.8, 2).round(3).tolist(),
                 [0.0, 1.0, 0.0],
                 start_s=round(float(rng.uniform(2.0, 10.0)), 2),
             )
@@ -276,9 +276,9 @@ def crowd(rng):
 def campus_follow(rng):
     lay = campus(rng, 90.0)
     people, robot = _trailing(
-        lay, rng, 185.0, n_others=int(rng.integers(4, 7)), leg_m=(5.0, 15.0), speed=(1.0, 1.5), pause_p=0.1
+        lay, rng, 185.0, n_others=int(rng.integers(4, 7)), leg_m=(5.0, 15.0), speed=(1.0, 1.8), pause_p=0.1
     )
-    return dict(lay=lay, people=people, robot=robot, ground=outdoor_ground(rng), extent=(-45.0, 45.0, -45.0, 45.0))
+    return dict(lay=lay, people=people, robot=robot, ground=outdoor_ground(rng), extent=(-85.0, 85.0, -85.0, 85.0))
 
 
 def vibration(rng):
@@ -290,7 +290,7 @@ def vibration(rng):
         bounce_m=round(float(rng.uniform(0.01, 0.03)), 3),
         freq_hz=round(float(rng.uniform(2.0, 3.0)), 2),
     )
-    return dict(lay=lay, people=people, robot=robot, ground=outdoor_ground(rng), extent=(-25.0, 25.0, -25.0, 25.0))
+    return dict(lay=lay, people=people, robot=robot, ground=outdoor_ground(rng), extent=(-55.0, 55.0, -55.0, 55.0))
 
 
 SUITE = {
@@ -316,6 +316,7 @@ def make_scenario(
     sensor: str = "vlp16",
     rate_hz: float = 10.0,
     mount_height_m: float | None = None,
+    tilt_deg: float | None = None,
 ) -> ScenarioSpec:
     if name not in SUITE:
         raise ConfigError(f"unknown scenario {name!r}; known: {', '.join(SUITE)}")
@@ -326,6 +327,8 @@ def make_scenario(
     robot: RobotSpec = parts["robot"]
     if mount_height_m is not None:
         robot.mount_height_m = mount_height_m
+    if tilt_deg is not None:
+        robot.tilt_deg = tilt_deg
     x0, x1, y0, y1 = lay.bounds
     extent = parts.get("extent", (x0 - 1.0, x1 + 1.0, y0 - 1.0, y1 + 1.0))
     return ScenarioSpec(
