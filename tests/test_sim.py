@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from conftest import run_lopf, shared
 
+from conftest import run_lopf, shared
 from lopf.io import open_source
 from lopf.io.labels import LabelBox, read_labels
 from lopf.sensors import get_sensor
@@ -160,6 +160,15 @@ def test_every_scenario_starts_as_a_following_task(name: str):
     assert abs(np.arctan2(target["center"][1], target["center"][0])) < np.radians(40)
     assert target["num_points"] > 100
     assert len(people) == len(spec.people) and sum(o["target"] for o in people) == 1
+
+
+def test_every_seed_builds():
+    """Fresh seeds are how lopf is judged: the crowded rooms build for seeds 0-69, among them ones whose first
+    furnishing leaves the target no lap (the room is furnished again)."""
+    for name in ("cluttered-3", "cluttered-4"):
+        for seed in range(70):
+            spec = make_scenario(name, seed=seed, frames=1)
+            assert spec.people and spec.frames == 1, (name, seed)
 
 
 @pytest.mark.parametrize("name", ["cluttered-4", "side-by-side", "campus-follow", "crossing"])

@@ -122,10 +122,25 @@ def _lapping(lay, rng, seconds, center, radii, n_others=0):
     raise RuntimeError("no lap with room for the robot behind the target")
 
 
+def _furnished_lap(rng, furnish_room, lap, n_others=0):
+    """A room (furnish_room(rng)) with a lap for the target; the room is furnished anew, a few times at most,
+    when its things leave no lap with room for the robot behind the target."""
+    for _ in range(7):
+        lay = furnish_room(rng)
+        try:
+            return (lay, *_lapping(lay, rng, 62.0, *lap, n_others=n_others))
+        except RuntimeError:
+            continue
+    raise RuntimeError("no furnishing of the room leaves a lap with room for the robot behind the target")
+
+
 def room_single(rng):
     lap = ((3.0, 0.0), (1.5, 1.1))
-    lay = room(rng, width=5.0, length=6.0, n_things=int(rng.integers(8, 13)), keep_area=(lap[0], (1.8, 1.4)))
-    people, robot = _lapping(lay, rng, 62.0, *lap)
+    lay, people, robot = _furnished_lap(
+        rng,
+        lambda r: room(r, width=5.0, length=6.0, n_things=int(r.integers(8, 13)), keep_area=(lap[0], (1.8, 1.4))),
+        lap,
+    )
     return dict(lay=lay, people=people, robot=robot, ground=indoor_ground(rng))
 
 
@@ -142,8 +157,12 @@ def corridor_range(rng):
 def cluttered(n_people: int):
     def make(rng):
         lap = ((5.0, 0.0), (2.8, 2.0))
-        lay = room(rng, width=8.0, length=10.0, n_things=int(rng.integers(16, 24)), keep_area=(lap[0], (2.9, 2.1)))
-        people, robot = _lapping(lay, rng, 62.0, *lap, n_others=n_people - 1)
+        lay, people, robot = _furnished_lap(
+            rng,
+            lambda r: room(r, width=8.0, length=10.0, n_things=int(r.integers(16, 24)), keep_area=(lap[0], (2.9, 2.1))),
+            lap,
+            n_others=n_people - 1,
+        )
         return dict(lay=lay, people=people, robot=robot, ground=indoor_ground(rng))
 
     return make
