@@ -20,8 +20,8 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	@sh scripts/setup_system.sh --test
-	$(BIN)/ruff check lopf tests scripts
-	$(BIN)/ruff format --check lopf tests scripts
+	$(BIN)/ruff check lopf tests scripts training
+	$(BIN)/ruff format --check lopf tests scripts training
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)

@@ -324,6 +324,61 @@ def simulate(
 
 @app.command()
 @user_errors
+def bench(
+    source: Annotated[
+        Path | None, typer.Argument(help="Frames to time (default: a simulated VLP-16 sequence).")
+    ] = None,
+    topic: TopicOpt = None,
+    fmt: FormatOpt = None,
+    config: ConfigOpt = None,
+    frames: Annotated[int, typer.Option("--frames", "-n", min=2, help="Frames to time.")] = 50,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    no_baseline: Annotated[bool, typer.Option("--no-baseline", help="Skip the authors' settings.")] = False,
+    scaling: Annotated[
+        str, typer.Option("--scaling", help="Simulated sensors for the cost against points ('none': skip).")
+    ] = "vlp16,vlp32c,hdl64e",
+) -> None:
+    """Time detection per stage on one core, against the authors' settings, for VLP-16, VLP-32C, HDL-64E.
+
+    [dim]Example: lopf bench --json > bench.json[/dim]
+    """
+    import os
+
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")  # one core (before numpy's BLAS and open3d start their threads)
+    from lopf.bench import bench as run_bench
+    from lopf.bench import table
+    from lopf.config import load_config
+
+    cfg = load_config(config)
+    given = None
+    if source is not None:
+        src, cfg = _open(source, topic, fmt, config)
+        with src:
+            given = list(src.frames(0, frames))
+    result = run_bench(
+        cfg,
+        given,
+        frames,
+        baseline=not no_baseline,
+        sensors=_sensor_list(scaling),
+        log=(lambda *_: None) if as_json else (lambda m: typer.echo(m, err=True)),
+    )
+    typer.echo(json.dumps(result, indent=2) if as_json else "\n".join(table(result)))
+
+
+def _sensor_list(text: str) -> tuple[str, ...]:
+    from lopf.sensors import SENSORS
+
+    names = tuple(n.strip() for n in text.split(",") if n.strip() and n.strip() != "none")
+    unknown = [n for n in names if n not in SENSORS]
+    if unknown:
+        raise typer.BadParameter(f"unknown sensor {unknown[0]!r}; known: {', '.join(SENSORS)}", param_hint="--scaling")
+    return names
+
+
+@app.command()
+@user_errors
 def demo(
     out: Annotated[
         Path, typer.Option("--out", "-o", help="Folder under which the demo's results folder is made.")

@@ -40,6 +40,63 @@ class SourceConfig(Strict):
         return v.lower()
 
 
+class RoiConfig(Strict):
+    min_range_m: float = Field(0.4, ge=0, description="closer points are dropped (the robot itself)")
+    max_range_m: float = Field(25.0, gt=0, description="farther points are dropped")
+    max_height_m: float = Field(2.4, gt=0, description="points higher above the ground plane are dropped")
+
+
+class GroundConfig(Strict):
+    distance_m: float = Field(0.12, gt=0, description="RANSAC inlier distance to the plane")
+    distance_per_m: float = Field(0.008, ge=0, description="the inlier distance grows by this per metre of range")
+    iterations: int = Field(50, ge=1, description="RANSAC hypotheses per frame")
+    sample: int = Field(2000, ge=50, description="candidate points each hypothesis is scored on")
+    candidate_range_m: float = Field(15.0, gt=0, description="the plane is fitted on points within this range")
+    below_sensor_m: float = Field(0.3, ge=0, description="... and at least this far below the sensor")
+    prior_band_m: float = Field(0.3, gt=0, description="with last frame's plane, candidates lie within this of it")
+    max_tilt_deg: float = Field(25.0, gt=0, le=80, description="a plane tilted more from the sensor's z is rejected")
+
+
+class OutlierConfig(Strict):
+    enabled: bool = Field(True, description="statistical outlier removal on the non-ground points")
+    neighbours: int = Field(3, ge=1, description="m: mean distance to the m nearest neighbours")
+    std_ratio: float = Field(1.0, gt=0, description="outlier when that mean exceeds mu + std_ratio sigma")
+    relative: bool = Field(True, description="divide that mean by the scan's spacing at the point's range")
+
+
+class ClusterConfig(Strict):
+    tolerance_m: float = Field(0.25, gt=0, description="Euclidean clustering: points closer than this connect")
+    tolerance_per_m: float = Field(0.04, ge=0, description="... or closer than this times their range")
+    neighbours: Literal["auto", "scan", "kdtree"] = Field(
+        "auto", description="neighbour search: scan order (ring x azimuth, O(N)) when rings are known, else k-d tree"
+    )
+    dpmeans_lambda_m: float = Field(0.45, gt=0, description="dp-means splits clusters wider than one person")
+    split_min_width_m: float = Field(0.7, gt=0, description="only clusters at least this wide are split")
+    min_points: int = Field(10, ge=1, description="smaller clusters are dropped")
+    max_points: int = Field(4096, ge=1, description="larger clusters are dropped")
+    min_height_m: float = Field(0.3, ge=0, description="cluster box height range")
+    max_height_m: float = Field(2.3, gt=0)
+    max_width_m: float = Field(1.2, gt=0, description="largest horizontal extent of a cluster box")
+    min_top_m: float = Field(
+        0.6,
+        ge=0,
+        description="a cluster's top stands at least this high above the ground (a person's, seen at any range)",
+    )
+    min_thickness_m: float = Field(
+        0.012,
+        ge=0,
+        description="clusters of 30 points or more whose horizontal section lies closer than this (RMS) to a line are "
+        "walls or panels, not bodies",
+    )
+
+
+class ClassifierConfig(Strict):
+    checkpoint: str = Field("", description="CNN checkpoint file; empty: the one shipped with lopf")
+    threshold: float = Field(0.5, gt=0, lt=1, description="person when the CNN's person probability exceeds this")
+    grid: tuple[int, int, int] = Field((8, 8, 4), description="the checkpoint's f5 voxel grid must be this")
+    threads: int = Field(1, ge=1, description="torch threads")
+
+
 class VizConfig(Strict):
     color_by: Literal["height", "intensity", "ring"] = Field("height", description="point colours in rerun")
     point_radius_m: float = Field(0.02, gt=0, description="point size in rerun")
@@ -47,6 +104,11 @@ class VizConfig(Strict):
 
 class LopfConfig(Strict):
     source: SourceConfig = Field(default_factory=SourceConfig)
+    roi: RoiConfig = Field(default_factory=RoiConfig)
+    ground: GroundConfig = Field(default_factory=GroundConfig)
+    outliers: OutlierConfig = Field(default_factory=OutlierConfig)
+    clustering: ClusterConfig = Field(default_factory=ClusterConfig)
+    classifier: ClassifierConfig = Field(default_factory=ClassifierConfig)
     viz: VizConfig = Field(default_factory=VizConfig)
 
 

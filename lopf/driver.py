@@ -13,6 +13,7 @@ import numpy as np
 from lopf.config import LopfConfig, dump_config
 from lopf.errors import LopfError
 from lopf.eval.coverage import LabelCoverage
+from lopf.eval.detection import DetectionMetrics
 from lopf.io.base import Source
 from lopf.io.labels import Labels
 from lopf.io.results import ResultsWriter
@@ -46,6 +47,16 @@ class RunSummary:
                 ("frames per second", f"{self.n_frames / max(self.wall_s, 1e-9):.1f}"),
             ]
         rows += [(f"skipped: {k}", str(v)) for k, v in self.skipped.items()]
+        det = self.metrics.get("detection")
+        if det and det["frames"]:
+            rows.append(("detection PPV / recall / ACC", " / ".join(_fmt(det[k]) for k in ("PPV", "recall", "ACC"))))
+            rows.append(("P_LCAS / e (m)", f"{_fmt(det['P_LCAS'])} / {_fmt(det['e_m'])}"))
+            rows.append(
+                (
+                    "clusters / people per frame",
+                    f"{det['candidate_clusters_per_frame']:.2f} / {det['people_detected_per_frame']:.2f}",
+                )
+            )
         return rows
 
 
@@ -75,6 +86,7 @@ class OfflineRun:
         viz = make_visualizer(self.rrd, self.cfg.viz)
         follower = Follower.from_config(self.cfg)
         coverage = LabelCoverage(self.labels) if self.labels else None
+        detection = DetectionMetrics(max_range_m=self.cfg.roi.max_range_m) if self.labels else None
         t_start = time.perf_counter()
         try:
             for frame, read_ms in self._timed_frames():
@@ -84,7 +96,9 @@ class OfflineRun:
                 writer.write(result, read_ms)
                 viz.log_frame(frame, result)
                 if coverage:
-                    coverage.add(frame, self.labels.get(frame.index))
+                    truth = self.labels.get(frame.index)
+                    coverage.add(frame, truth)
+                    detection.add(frame.xyz, result.clusters, truth)
                 summary.read_ms.append(read_ms)
                 summary.n_points.append(len(frame))
                 summary.n_frames += 1
@@ -96,7 +110,7 @@ class OfflineRun:
             viz.close()
         summary.skipped = dict(self.source.skipped)
         if coverage:
-            summary.metrics = {"labels": coverage.summary()}
+            summary.metrics = {"labels": coverage.summary(), "detection": detection.summary()}
             writer.write_metrics(summary.metrics)
         return summary
 
@@ -108,6 +122,10 @@ class OfflineRun:
             if frame is None:
                 return
             yield frame, (time.perf_counter() - t0) * 1e3
+
+
+def _fmt(v) -> str:
+    return "n/a" if v is None else f"{v:.3f}"
 
 
 def _p50_p95(values: list[float]) -> str:

@@ -107,3 +107,4 @@ class FrameResult:
     target: TargetState = field(default_factory=TargetState)
     command: Command | None = None
     T_world_sensor: np.ndarray = field(default_factory=lambda: np.eye(4))
+    clusters: object | None = None  # the detector's candidate clusters (lopf.detection.detector.Clusters)

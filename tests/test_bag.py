@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_lopf, shared
 
+from conftest import run_lopf, shared
 from lopf.errors import SourceError
 from lopf.io import open_source
 from lopf.io.bag import VELODYNE_MSGS

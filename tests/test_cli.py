@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_lopf, shared
-from test_pcap import vlp16_packets
 
+from conftest import run_lopf, shared
 from lopf.io import open_source
 from lopf.io.pcap import write_pcap
+from test_pcap import vlp16_packets
 
 
 @pytest.fixture()
@@ -78,7 +78,7 @@ def test_rrd_opens_in_rerun_with_the_entity_tree(capture: Path, tmp_path: Path):
     assert subprocess.run([rerun, "rrd", "verify", rrd], capture_output=True).returncode == 0
     listing = subprocess.run([rerun, "rrd", "print", rrd], capture_output=True, text=True).stdout
     assert "/world/lidar/points" in listing and "Points3D:positions" in listing
-    assert "/world/lidar - data columns: [Transform3D" in listing
+    assert "/world/lidar - data columns: [Transform3D" in listing and "/world/lidar/clusters" in listing
     assert "/world - data columns: [ViewCoordinates" in listing
 
 
@@ -154,3 +154,28 @@ def test_bad_input_gives_one_clear_line(capture: Path, tmp_path: Path, args: lis
     assert proc.returncode == 2, proc.stderr
     assert needle in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+
+
+def test_run_detects_people_and_scores_the_detections(tmp_path: Path):
+    """A simulated source carries its labels: detections.csv lists the people, metrics.json scores them overall
+    and by range band."""
+    run_lopf("run", "sim:side-by-side:7", "--n-frames", 8, "--out", tmp_path / "res")
+    folder = next((tmp_path / "res").iterdir())
+    rows = read_csv(folder / "detections.csv")
+    assert len(rows) >= 8 and {"frame", "stamp_ns", "x", "y", "z", "score"} <= set(rows[0])
+    assert all(float(r["score"]) > 0.5 for r in rows)
+    det = json.loads((folder / "metrics.json").read_text())["detection"]
+    assert det["frames"] == 8 and det["recall"] > 0.7 and det["PPV"] > 0.7
+    assert set(det["by_range"]) == {"0-5 m", "5-10 m", "10-15 m", "15-25 m"}
+    assert {"ACC", "P_LCAS", "e_m", "F1"} <= set(det)
+
+
+def test_bench_times_every_stage_against_the_authors_settings():
+    result = json.loads(run_lopf("bench", "-n", 4, "--json", "--scaling", "none").stdout)
+    ours = result["ours"]
+    assert set(ours["stages"]) == {"roi", "ground", "outliers", "clusters", "features", "cnn"}
+    assert all(v["p50"] >= 0 and v["p95"] >= v["p50"] for v in ours["stages"].values())
+    assert ours["total"]["p50"] > 0 and ours["clusters_per_frame"] > 0 and ours["points_per_frame"] > 10_000
+    assert result["authors"]["total"]["p50"] > 0 and result["ratio_p50"] > 0
+    proc = run_lopf("bench", "-n", 2, "--scaling", "vlp99", check=False)
+    assert proc.returncode == 2 and "unknown sensor 'vlp99'" in proc.stderr

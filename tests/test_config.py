@@ -1,8 +1,8 @@
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, run_lopf
 
+from conftest import ROOT, run_lopf
 from lopf.config import LopfConfig, dump_config, load_config
 from lopf.errors import ConfigError
 

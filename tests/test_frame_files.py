@@ -4,8 +4,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import shared
 
+from conftest import shared
 from lopf.errors import SourceError
 from lopf.io import open_source
 from lopf.io.folder import stamp_from_name

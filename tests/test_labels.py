@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import shared
 
+from conftest import shared
 from lopf.errors import LabelError
 from lopf.io import open_source
 from lopf.io.labels import LabelBox, read_labels

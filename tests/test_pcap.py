@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_lopf, shared
 
+from conftest import run_lopf, shared
 from lopf.errors import SourceError
 from lopf.io import open_source
 from lopf.io.pcap import iter_udp, write_pcap

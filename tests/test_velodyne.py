@@ -5,8 +5,8 @@ import logging
 
 import numpy as np
 import pytest
-from conftest import shared
 
+from conftest import shared
 from lopf.io import open_source
 from lopf.io.bag import BagSource
 from lopf.io.pcap import PcapSource

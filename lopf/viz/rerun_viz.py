@@ -18,6 +18,25 @@ _ANCHORS = np.array(
 )
 
 
+_ID_COLOURS = np.array(
+    [
+        [230, 25, 75],
+        [60, 180, 75],
+        [255, 225, 25],
+        [0, 130, 200],
+        [245, 130, 48],
+        [145, 30, 180],
+        [70, 240, 240],
+        [240, 50, 230],
+        [210, 245, 60],
+        [250, 190, 212],
+        [0, 128, 128],
+        [220, 190, 255],
+    ],
+    dtype=np.uint8,
+)
+
+
 def colormap(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     """(N, 3) uint8 colours of values scaled from [lo, hi]."""
     s = np.clip((np.asarray(values, np.float64) - lo) / max(hi - lo, 1e-9), 0, 1) * (len(_ANCHORS) - 1)
@@ -44,6 +63,37 @@ class RerunVisualizer:
         rec.log(
             "world/lidar/points",
             rr.Points3D(frame.xyz, colors=self._colors(frame.points), radii=self.cfg.point_radius_m),
+        )
+        cl = result.clusters
+        if cl is not None:  # every candidate cluster in a colour of its own; people in red, others grey-blue
+            member = cl.labels >= 0
+            lab = cl.labels[member]
+            colours = np.where(cl.is_person[lab][:, None], [255, 60, 40], _ID_COLOURS[lab % len(_ID_COLOURS)] // 2 + 60)
+            rec.log(
+                "world/lidar/clusters",
+                rr.Points3D(frame.xyz[member], colors=colours.astype(np.uint8), radii=1.5 * self.cfg.point_radius_m),
+            )
+        boxes = [(d.center_m, d.size_m, d.yaw_rad, f"person {d.score:.2f}") for d in result.detections]
+        self._log_boxes("world/detections", pose, boxes)
+
+    def _log_boxes(self, path: str, pose: np.ndarray, boxes: list) -> None:
+        """Boxes given in the sensor frame, logged in the world frame."""
+        rr = self.rr
+        if not boxes:
+            self.rec.log(path, rr.Clear(recursive=False))
+            return
+        c = np.array([b[0] for b in boxes]) @ pose[:3, :3].T + pose[:3, 3]
+        yaw = np.array([b[2] for b in boxes]) + np.arctan2(pose[1, 0], pose[0, 0])
+        quats = np.stack([np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2), np.cos(yaw / 2)], 1)
+        self.rec.log(
+            path,
+            rr.Boxes3D(
+                centers=c,
+                half_sizes=np.array([b[1] for b in boxes]) / 2,
+                quaternions=quats,
+                labels=[b[3] for b in boxes],
+                colors=[255, 80, 40],
+            ),
         )
 
     def _colors(self, points: np.ndarray) -> np.ndarray:

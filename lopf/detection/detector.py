@@ -1,0 +1,169 @@
+"""Points in, people out: the detection chain of the paper's Fig. 2 — region of interest, ground plane, outlier
+removal, Euclidean clusters split by dp-means, size filters, the five features, the CNN."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lopf.detection.classifier import Classifier
+from lopf.detection.clustering import Boxes, Clusterer
+from lopf.detection.features import Features, compute_features
+from lopf.detection.ground import GroundPlane
+from lopf.detection.neighbours import neighbourhood
+from lopf.detection.outliers import OutlierFilter
+from lopf.types import Detection
+
+
+@dataclass
+class Clusters:
+    """Every candidate cluster of a frame: `labels` gives each frame point's cluster (-1: none)."""
+
+    labels: np.ndarray  # (N_frame,)
+    boxes: Boxes
+    centroid: np.ndarray  # (K, 3) mean of the points
+    n_points: np.ndarray  # (K,)
+    features: Features
+    score: np.ndarray  # (K,) person probability
+    is_person: np.ndarray  # (K,)
+
+    def __len__(self) -> int:
+        return len(self.score)
+
+
+@dataclass
+class Segments:
+    """The non-ground points kept (xyz, and their index in the frame) and their cluster labels (-1: none)."""
+
+    xyz: np.ndarray
+    index: np.ndarray
+    labels: np.ndarray
+    boxes: Boxes
+    ground: np.ndarray  # (N_frame,) bool
+    n_frame: int
+
+    def frame_labels(self) -> np.ndarray:
+        out = np.full(self.n_frame, -1, dtype=np.int64)
+        out[self.index] = self.labels
+        return out
+
+
+@dataclass
+class DetectionOutput:
+    detections: list[Detection]
+    clusters: Clusters
+    ground: np.ndarray  # (N_frame,) bool
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+class Detector:
+    STAGES = ("roi", "ground", "outliers", "clusters", "features", "cnn")
+
+    def __init__(
+        self,
+        classifier: Classifier | None,
+        ground: GroundPlane | None = None,
+        outliers: OutlierFilter | None = None,
+        clusterer: Clusterer | None = None,
+        min_range_m: float = 0.4,
+        max_range_m: float = 25.0,
+        max_height_m: float = 2.4,
+    ):
+        self.classifier = classifier
+        self.ground = ground or GroundPlane()
+        self.outliers = outliers or OutlierFilter()
+        self.clusterer = clusterer or Clusterer()
+        self.min_range, self.max_range, self.max_height = min_range_m, max_range_m, max_height_m
+        self._columns: int | None = None  # azimuth columns of the scan, found on the first frame with rings
+
+    @classmethod
+    def from_config(cls, cfg, classifier: Classifier | None = None, front_end_only: bool = False) -> Detector:
+        """The detector of a LopfConfig; `front_end_only` stops before the features (no checkpoint needed)."""
+        if classifier is None and not front_end_only:
+            classifier = Classifier.from_config(cfg.classifier)
+        return cls(
+            classifier,
+            GroundPlane.from_config(cfg.ground),
+            OutlierFilter.from_config(cfg.outliers),
+            Clusterer.from_config(cfg.clustering),
+            cfg.roi.min_range_m,
+            cfg.roi.max_range_m,
+            cfg.roi.max_height_m,
+        )
+
+    def reset(self) -> None:
+        """Forget the ground prior and the scan's layout (a new recording)."""
+        self.ground.reset()
+        self._columns = None
+
+    def segment(self, points: np.ndarray, ms: dict | None = None) -> Segments:
+        """Region of interest, ground, outliers, clusters: everything before the features."""
+        ms = {} if ms is None else ms
+        t = time.perf_counter()
+
+        def lap(stage: str) -> None:
+            nonlocal t
+            now = time.perf_counter()
+            ms[stage] = (now - t) * 1e3
+            t = now
+
+        n = len(points)
+        xyz = np.stack([points["x"], points["y"], points["z"]], 1).astype(np.float64)
+        ring = points["ring"] if "ring" in points.dtype.names else None
+        # region of interest: finite points within range
+        r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
+        roi = np.flatnonzero(np.isfinite(r) & (r >= self.min_range) & (r <= self.max_range))
+        lap("roi")
+        # ground plane by RANSAC with last frame's plane as prior; keep what is above it and below max height
+        ground = np.zeros(n, dtype=bool)
+        height = self.ground.fit(xyz[roi])
+        if height is not None:
+            on_ground = self.ground.is_ground(xyz[roi], height)
+            ground[roi[on_ground]] = True
+            above = ~on_ground & (height <= self.max_height)
+            roi, height = roi[above], height[above]
+        lap("ground")
+        # statistical outlier removal on the non-ground points
+        p = xyz[roi]
+        nb = neighbourhood(p, None if ring is None else ring[roi], self.clusterer.neighbours, self._columns)
+        self._columns = getattr(nb, "cols", None)
+        nb.keep(self.outliers.inliers(p, nb))
+        lap("outliers")
+        # Euclidean clusters, dp-means splits, size filters
+        labels, boxes = self.clusterer.cluster(p, nb, height)
+        lap("clusters")
+        return Segments(xyz=p, index=roi, labels=labels, boxes=boxes, ground=ground, n_frame=n)
+
+    def detect(self, points: np.ndarray) -> DetectionOutput:
+        ms: dict[str, float] = {}
+        seg = self.segment(points, ms)
+        t = time.perf_counter()
+        p, labels, boxes = seg.xyz, seg.labels, seg.boxes
+        k = len(boxes.yaw)
+        feats = compute_features(p, labels, k, self.classifier.spec)
+        ms["features"] = (time.perf_counter() - t) * 1e3
+        t = time.perf_counter()
+        score = self.classifier.person_probability(feats)
+        ms["cnn"] = (time.perf_counter() - t) * 1e3
+        member = labels >= 0
+        cnt = np.bincount(labels[member], minlength=k)
+        centroid = (
+            np.stack([np.bincount(labels[member], p[member, a], k) for a in range(3)], 1) / np.maximum(cnt, 1)[:, None]
+        )
+        person = score > self.classifier.threshold
+        clusters = Clusters(seg.frame_labels(), boxes, centroid, cnt, feats, score, person)
+        flat = feats.flat_2d()
+        dets = [
+            Detection(
+                center_m=centroid[i],
+                size_m=boxes.size[i],
+                yaw_rad=float(boxes.yaw[i]),
+                score=float(score[i]),
+                n_points=int(cnt[i]),
+                features=np.concatenate([flat[i], feats.f5[i].ravel()]),
+            )
+            for i in np.flatnonzero(person)
+        ]
+        return DetectionOutput(dets, clusters, seg.ground, ms)

@@ -1,0 +1,37 @@
+"""Statistical outlier removal (paper §III-A-1): V_i is the mean distance of point i to its m nearest
+neighbours; with V ~ N(mu, sigma^2) over the frame, points with V_i > mu + std_ratio * sigma are outliers.
+
+With `relative`, V_i is divided by the spacing a scan has at the point's range, sqrt(noise² + (range ×
+azimuth step)²): the spacing grows with range, and without this every far person would be an outlier, while
+close up the range noise sets it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class OutlierFilter:
+    NOISE_M = 0.02  # range noise of a spinning LiDAR, about
+
+    def __init__(self, neighbours: int = 3, std_ratio: float = 1.0, relative: bool = True, enabled: bool = True):
+        self.m, self.std_ratio, self.relative, self.enabled = neighbours, std_ratio, relative, enabled
+
+    @classmethod
+    def from_config(cls, cfg) -> OutlierFilter:
+        return cls(**cfg.model_dump())
+
+    def inliers(self, xyz: np.ndarray, nb) -> np.ndarray:
+        """(N,) mask of the points kept, given their neighbourhood (lopf.detection.neighbours)."""
+        n = len(xyz)
+        if not self.enabled or n < 3:
+            return np.ones(n, dtype=bool)
+        v = nb.mean_nn_distance(self.m)
+        if self.relative:
+            step = 2 * np.pi / getattr(nb, "cols", 1800)
+            v = v / np.sqrt(self.NOISE_M**2 + (np.linalg.norm(xyz, axis=1) * step) ** 2)
+        ok = np.isfinite(v)
+        if ok.sum() < 3:
+            return ok
+        mu, sigma = v[ok].mean(), v[ok].std()
+        return ok & (v <= mu + self.std_ratio * sigma)

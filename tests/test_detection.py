@@ -1,0 +1,340 @@
+"""Detection stages on known geometry, real scans and simulated ones; the network; bad input."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import shared
+from lopf.config import LopfConfig, load_config
+from lopf.detection.classifier import Classifier
+from lopf.detection.clustering import dp_means, euclidean_clusters
+from lopf.detection.detector import Detector
+from lopf.detection.fastnet import FastLoPFNet
+from lopf.detection.features import FeatureSpec, compute_features
+from lopf.detection.ground import GroundPlane
+from lopf.detection.model import LoPFNet
+from lopf.detection.neighbours import ScanNeighbourhood, TreeNeighbourhood
+from lopf.detection.outliers import OutlierFilter
+from lopf.errors import ConfigError
+from lopf.io import open_source
+from lopf.points import make_points
+from lopf.sim.scenario import PersonSpec, RobotSpec, ScenarioSpec
+from lopf.sim.simulator import Simulation
+from lopf.sim.suite import make_scenario
+
+RNG = np.random.default_rng(0)
+
+
+def sim_frame(name="cluttered-3", seed=1, i=3):
+    return Simulation(make_scenario(name, seed=seed, frames=i + 1)).frame(i)
+
+
+def test_ground_plane_with_a_prior():
+    g = GroundPlane()
+    xy = RNG.uniform(-10, 10, (5000, 2))
+    slope = np.tan(np.radians(5))
+    ground = np.c_[xy, -0.9 + slope * xy[:, 0] + RNG.normal(0, 0.01, len(xy))]
+    bxy = RNG.uniform(2, 3, (500, 2))
+    box = np.c_[bxy, -0.9 + slope * bxy[:, 0] + RNG.uniform(0.1, 1.4, 500)]
+    h = g.fit(np.vstack([ground, box]))
+    n, d = g.plane
+    assert np.degrees(np.arccos(n[2])) == pytest.approx(5, abs=0.5)
+    assert np.abs(h[:5000]).max() < 0.06 and (h[5000:] > 0.05).mean() > 0.95
+    # a frame without ground of its own keeps last frame's plane (or one close to it)
+    h2 = g.fit(box[box[:, 2] > -0.5])
+    assert h2 is not None and np.degrees(np.arccos(g.plane[0] @ n)) < 5
+    # a wall is not a ground plane
+    fresh = GroundPlane()
+    wall = np.c_[RNG.uniform(1, 5, 3000), np.full(3000, 2.0), RNG.uniform(-2, -0.4, 3000)]
+    assert fresh.fit(wall) is None
+
+
+def test_outlier_filter_keeps_surfaces_and_far_people():
+    sim, _ = sim_frame("corridor-range", seed=2, i=150)  # the person is far down the corridor
+    pts = sim.points
+    xyz = np.stack([pts["x"], pts["y"], pts["z"]], 1).astype(np.float64)
+    scatter = RNG.uniform(-8, 8, (60, 3))  # lone points in the air
+    xyz2 = np.vstack([xyz, scatter])
+    ring = np.concatenate([pts["ring"], RNG.integers(0, 16, 60)]).astype(np.uint16)
+    nb = ScanNeighbourhood(xyz2, ring)
+    keep = OutlierFilter().inliers(xyz2, nb)
+    assert keep[: len(xyz)].mean() > 0.9
+    person = pts["instance"] == 1
+    assert person.sum() > 10 and keep[: len(xyz)][person].mean() > 0.8
+    assert keep[len(xyz) :].mean() < 0.3
+
+
+def exact_euclidean(xyz, tol):
+    """Euclidean cluster extraction as open3d does it (DBSCAN with min_points = 1)."""
+    import open3d as o3d
+
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz))
+    return np.asarray(pc.cluster_dbscan(eps=tol, min_points=1))
+
+
+def cluster_agreement(ours: np.ndarray, theirs: np.ndarray, lo: int = 10, hi: int = 4096) -> float:
+    """Share of the reference's clusters of a size the detector keeps (lo-hi points) that we reproduce: one of
+    ours overlaps it with an intersection over union of at least 0.9."""
+    good = []
+    for c in np.unique(theirs):
+        m = theirs == c
+        if not lo <= m.sum() <= hi:
+            continue
+        counts = np.bincount(ours[m][ours[m] >= 0]) if (ours[m] >= 0).any() else np.zeros(1)
+        best = int(np.argmax(counts))
+        inter = counts[best]
+        good.append(inter / (m.sum() + (ours == best).sum() - inter) >= 0.9)
+    return float(np.mean(good))
+
+
+def non_ground(frame_points):
+    xyz = np.stack([frame_points["x"], frame_points["y"], frame_points["z"]], 1).astype(np.float64)
+    g = GroundPlane()
+    h = g.fit(xyz)
+    keep = ~g.is_ground(xyz, h) & (h < 2.4) & (np.linalg.norm(xyz, axis=1) < 25)
+    return xyz[keep], frame_points["ring"][keep]
+
+
+@pytest.mark.parametrize("where, at_least", [("sim", 0.95), ("real-pcap", 0.95), ("real-pcd-dual-return", 0.75)])
+def test_scan_order_clusters_agree_with_open3d_euclidean_clustering(where, at_least):
+    """Our O(N) clusters against open3d's Euclidean clustering (DBSCAN, min_points 1) with the same tolerance:
+    the person-sized ones are the same, on simulated and real VLP-16 frames. Dual returns (nebula's decoder
+    interleaves the two) agree less: a stray second return can break a ring's chain."""
+    if where == "sim":
+        pts = sim_frame()[0].points
+    elif where == "real-pcd-dual-return":
+        pts = next(iter(open_source(sorted(shared("nebula-vlp16-ros2bag/vlp16_pcd").glob("*.pcd"))[0])))
+        pts = pts.points
+    else:
+        pts = list(open_source(shared("veloview-testing-pcap/vlp-16-test-90deg-1-50-frames.pcap")))[10].points
+    xyz, ring = non_ground(pts)
+    tol = 0.25
+    ours = euclidean_clusters(xyz, ScanNeighbourhood(xyz, ring), tol)
+    theirs = exact_euclidean(xyz, tol)
+    assert cluster_agreement(ours, theirs) >= at_least
+
+
+def test_tree_neighbourhood_for_clouds_without_rings():
+    xyz, _ = non_ground(sim_frame()[0].points)
+    ours = euclidean_clusters(xyz, TreeNeighbourhood(xyz), 0.25)
+    assert cluster_agreement(ours, exact_euclidean(xyz, 0.25)) >= 0.95
+
+
+def test_dp_means_splits_two_people_side_by_side():
+    a, r = RNG.uniform(0, 2 * np.pi, 400), np.sqrt(RNG.uniform(0, 1, 400))
+    one = np.c_[0.15 * r * np.cos(a), 0.27 * r * np.sin(a)]  # a body seen from above: 0.3 m deep, 0.54 m wide
+    assert len(np.unique(dp_means(one, 0.45))) == 1
+    two = np.vstack([one, one + [0.0, 0.7]])
+    parts = dp_means(two, 0.45)
+    assert len(np.unique(parts)) == 2
+    assert np.unique(parts[:400]).size == 1 and np.unique(parts[400:]).size == 1 and parts[0] != parts[-1]
+
+
+def test_two_people_side_by_side_become_two_clusters():
+    people = [PersonSpec(id=k + 1, path=[(2.0, 0.35 * (1 if k else -1))], pauses=[0.0], build=1.0) for k in range(2)]
+    spec = ScenarioSpec(name="pair", frames=1, extent=(-10, 10, -10, 10), people=people, robot=RobotSpec(), target_id=1)
+    frame, _ = Simulation(spec).frame(0)
+    det = Detector(None)
+    seg = det.segment(frame.points)
+    inst = frame.points["instance"][seg.index]
+    owners = {int(np.bincount(inst[seg.labels == c]).argmax()) for c in range(len(seg.boxes.yaw))}
+    assert {1, 2} <= owners
+
+
+def test_size_filters_drop_walls_and_keep_people():
+    frame, label = sim_frame("room-single", seed=3, i=5)
+    seg = Detector(None).segment(frame.points)
+    assert seg.boxes.size[:, :2].max() <= 1.2 + 1e-6 and seg.boxes.size[:, 2].max() <= 2.3 + 1e-6
+    inst = frame.points["instance"][seg.index]
+    kept = seg.labels >= 0
+    assert (inst[kept] == 1).sum() > 0.9 * (frame.points["instance"] == 1).sum()  # the person is clustered
+    assert not np.any(
+        np.isin(inst[kept], [o["id"] for o in label["objects"] if o["class"] == "wall"])
+        & (np.bincount(seg.labels[kept]).max() > 4096)
+    )
+
+
+def test_features_as_the_paper_defines_them():
+    # a standing 'person': a vertical cylinder 1.7 m tall, 0.5 m wide, 0.3 m deep, 4 m ahead
+    n = 600
+    a = RNG.uniform(0, 2 * np.pi, n)
+    xyz = np.c_[4 + 0.15 * np.cos(a), 0.25 * np.sin(a), RNG.uniform(-0.9, 0.8, n)]
+    f = compute_features(xyz, np.zeros(n, dtype=np.int64), 1)
+    assert f.f1[0] == n and f.f2[0] == pytest.approx(np.linalg.norm(xyz, axis=1).min())
+    assert f.f3.shape == (1, 14, 7) and f.f4.shape == (1, 9, 5) and f.f5.shape == (1, 8, 8, 4)
+    for h in (f.f3, f.f4, f.f5):
+        assert h.sum() == pytest.approx(1.0)
+    # e1 is vertical: the 14 bins of f3 along e1 cover the height evenly
+    assert np.allclose(f.f3[0].sum(axis=1), 1 / 14, atol=0.03)
+    # f5 by eq. (1)-(2): with the +1 in the denominator a 0.3 × 0.5 × 1.7 m box fills only the low voxels
+    occupied = np.argwhere(f.f5[0] > 0)
+    assert occupied[:, 0].max() <= int(8 * 0.3 / 1.3) and occupied[:, 2].max() == int(4 * 1.7 / 2.7)
+    # vectorised over clusters: two clusters at once equal one at a time
+    xyz2 = np.vstack([xyz, xyz[:300] + [0, 3, 0]])
+    labels = np.r_[np.zeros(n), np.ones(300)].astype(np.int64)
+    both = compute_features(xyz2, labels, 2)
+    alone = compute_features(xyz[:300] + [0, 3, 0], np.zeros(300, dtype=np.int64), 1)
+    assert np.allclose(both.f3[1], alone.f3[0]) and np.allclose(both.f5[1], alone.f5[0])
+
+
+def test_network_is_the_papers_and_fast_inference_matches_it():
+    net = LoPFNet()
+    assert sum(p.numel() for p in net.parameters()) == 262_599
+    for grid in ((8, 8, 16), (8, 8, 8), (8, 8, 4), (4, 4, 8), (4, 4, 4)):
+        torch.manual_seed(1)
+        m = LoPFNet(grid=grid).eval()
+        x2, x3 = torch.randn(20, 145), torch.rand(20, 1, *grid)
+        with torch.inference_mode():
+            ref = m(x2, x3).numpy()
+        assert np.abs(FastLoPFNet(m).logits(x2.numpy(), x3[:, 0].numpy()) - ref).max() < 1e-4
+    with pytest.raises(ValueError, match="multiple of 4"):
+        LoPFNet(grid=(6, 6, 4))
+    for use_2d, use_3d in ((True, False), (False, True)):
+        m = LoPFNet(use_2d=use_2d, use_3d=use_3d).eval()
+        with torch.inference_mode():
+            ref = m(x2[:, :145], torch.rand(20, 1, 8, 8, 4)).numpy()
+        assert ref.shape == (20, 2)
+
+
+def save_checkpoint(path: Path, grid=(8, 8, 4)) -> None:
+    spec = FeatureSpec(grid=grid)
+    Classifier(LoPFNet(grid=grid, n_2d=spec.n_2d), spec, {"f1_mean": 1, "f1_std": 1, "f2_mean": 1, "f2_std": 1}).save(
+        path
+    )
+
+
+def test_checkpoint_problems_are_clear(tmp_path: Path):
+    good = tmp_path / "good.pt"
+    save_checkpoint(good)
+    assert Classifier.load(good).spec.grid == (8, 8, 4)
+    with pytest.raises(ConfigError, match="no such checkpoint"):
+        Classifier.load(tmp_path / "none.pt")
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"\x00not a checkpoint" * 10)
+    with pytest.raises(ConfigError, match="junk.pt: not a readable checkpoint"):
+        Classifier.load(junk)
+    other = tmp_path / "other.pt"
+    torch.save({"hello": 1}, other)
+    with pytest.raises(ConfigError, match="not a lopf detector checkpoint"):
+        Classifier.load(other)
+    small = tmp_path / "small.pt"
+    save_checkpoint(small, grid=(4, 4, 4))
+    with pytest.raises(ConfigError, match=r"voxel grid is 4 × 4 × 4, the config asks for 8 × 8 × 4"):
+        Classifier.load(small, grid=(8, 8, 4))
+    broken = tmp_path / "broken.pt"
+    ckpt = torch.load(good, weights_only=True)
+    ckpt["hparams"]["grid"] = [4, 4, 4]
+    torch.save(ckpt, broken)
+    with pytest.raises(ConfigError, match="corrupt checkpoint"):
+        Classifier.load(broken)
+
+
+@pytest.fixture(scope="module")
+def detector():
+    return Detector.from_config(LopfConfig())
+
+
+@pytest.mark.parametrize("case", ["empty", "one point", "nan and inf", "all ground", "half a million points"])
+def test_bad_frames_give_empty_or_plausible_results(detector, case):
+    if case == "empty":
+        pts = make_points(np.zeros((0, 3)))
+    elif case == "one point":
+        pts = make_points(np.array([[1.0, 0.0, 0.0]]), ring=np.array([3]))
+    elif case == "nan and inf":
+        xyz = RNG.normal(size=(1000, 3)) * 5
+        xyz[::3] = np.nan
+        xyz[1::7] = np.inf
+        pts = make_points(xyz)
+    elif case == "all ground":
+        xy = RNG.uniform(-10, 10, (20000, 2))
+        pts = make_points(np.c_[xy, np.full(len(xy), -0.9)], ring=RNG.integers(0, 16, len(xy)))
+    else:
+        pts = make_points(RNG.uniform(-30, 30, (500_000, 3)), ring=RNG.integers(0, 16, 500_000))
+    out = detector.detect(pts)
+    assert len(out.clusters.labels) == len(pts)
+    if case in ("empty", "one point", "all ground"):
+        assert out.detections == []
+
+
+def test_config_sections_drive_the_detector(tmp_path: Path):
+    path = tmp_path / "c.yaml"
+    path.write_text("clustering:\n  min_points: 50\nroi:\n  max_range_m: 8\n")
+    cfg = load_config(path)
+    det = Detector.from_config(cfg, front_end_only=True)
+    assert det.clusterer.min_points == 50 and det.max_range == 8
+
+
+def test_a_real_dense_scan_without_rings_keeps_a_pedestrian_whole():
+    """KITTI frame 000000 (HDL-64E, no ring field): the labelled pedestrian at 8.9 m, 377 points, is one
+    cluster, not its rings."""
+    from lopf.io.labels import read_labels
+
+    root = shared("kitti-object-openpcdet-pr653/training")
+    src = open_source(root / "velodyne")
+    frame = next(iter(src))
+    person = next(b for b in read_labels(root, [p.name for p in src.files]).get(0).objects if b.is_person)
+    seg = Detector.from_config(LopfConfig(), front_end_only=True).segment(frame.points)
+    xyz = np.stack([frame.points[a] for a in "xyz"], 1).astype(np.float64)
+    labels = seg.frame_labels()[person.contains(xyz) & ~seg.ground]
+    counts = np.bincount(labels[labels >= 0])
+    assert counts.max() >= 0.9 * (labels >= 0).sum() and counts.max() >= 250
+
+
+def _found(frame, label, out, box) -> bool:
+    """A labelled person is found when a person detection's cluster has most of its points in the box."""
+    xyz = frame.xyz.astype(np.float64)
+    inside = box.contains(xyz) & (out.clusters.labels >= 0)
+    if not inside.any():
+        return False
+    counts = np.bincount(out.clusters.labels[out.clusters.labels >= 0], minlength=len(out.clusters))
+    hits = np.bincount(out.clusters.labels[inside], minlength=len(out.clusters))
+    return bool(np.any(out.clusters.is_person & (hits * 2 > counts)))
+
+
+def _people(name: str, seed: int, frames: range, detector):
+    """(distance, speed, found) of each person within 15 m with 10 points or more, in the given frames of a
+    scenario."""
+    from lopf.io.labels import label_frame
+
+    sim = Simulation(make_scenario(name, seed=seed))
+    detector.reset()
+    seen = []
+    for i in frames:
+        frame, record = sim.frame(i)
+        out = detector.detect(frame.points)
+        label = label_frame(record)
+        boxes = [b for b in label.objects if b.is_person]
+        for person, box in zip(sim.world.people, boxes, strict=True):
+            d = float(np.hypot(*box.center_m[:2]))
+            if d <= 15 and box.contains(frame.xyz.astype(np.float64)).sum() >= 10:
+                speed = float(person.path.state(i / sim.spec.rate_hz)[1][0])
+                seen.append((d, speed, _found(frame, label, out, box)))
+    return np.array(seen)
+
+
+def test_shipped_detector_finds_walking_standing_and_close_people(detector):
+    """Fresh seeds (the checkpoint was trained on seeds 0-5): walking and standing people, and the 1-2 m slice of
+    a followed person, are found."""
+    seen = np.vstack(
+        [_people(name, 311, range(0, 200, 8), detector) for name in ("cluttered-3", "crossing", "room-single")]
+    )
+    d, speed, found = seen.T
+    walking, standing, close = speed >= 0.05, speed < 0.05, d < 2.0
+    assert walking.sum() > 30 and standing.sum() > 10 and close.sum() > 10
+    assert found[walking].mean() >= 0.85 and found[standing].mean() >= 0.85 and found[close].mean() >= 0.85
+
+
+def test_shipped_detector_sees_two_people_side_by_side(detector):
+    seen = _people("side-by-side", 312, range(0, 120, 6), detector)
+    assert len(seen) > 30 and seen[:, 2].mean() >= 0.85
+
+
+def test_shipped_checkpoint_is_small_and_describes_itself():
+    from lopf.detection.classifier import shipped_checkpoint
+
+    path = shipped_checkpoint()
+    assert path.stat().st_size < 3e6
+    clf = Classifier.load()
+    assert clf.spec.grid == (8, 8, 4) and clf.meta["clusters"] > 20_000 and clf.meta["test"]["accuracy"] > 0.9

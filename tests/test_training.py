@@ -1,0 +1,116 @@
+"""The training pipeline end to end on a small simulated set, the SVM baseline, and the dataset's labelling on
+real frames (boxes only) and simulated ones (instances), and the thinning of denser sensors to 16 beams."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import shared
+from lopf.config import LopfConfig
+from lopf.detection.classifier import Classifier
+from lopf.detection.detector import Detector
+from lopf.detection.features import FeatureSpec
+from lopf.io import open_source
+from lopf.io.labels import read_labels
+from lopf.sim.simulator import Simulation
+from lopf.sim.suite import make_scenario
+from training.baseline import kidono_features, train_svm
+from training.build import build
+from training.config import TrainingConfig
+from training.dataset import VLP16_BEAMS, Augmenter, ClusterSet, decimate_to_vlp16, frame_clusters
+from training.train import split_by_group, train
+
+
+@pytest.fixture(scope="module")
+def small_set(tmp_path_factory) -> ClusterSet:
+    cfg = TrainingConfig.model_validate(
+        {
+            "dataset": {
+                "scenarios": ["cluttered-3", "side-by-side", "crowd"],
+                "seeds": [0, 1],
+                "frames": 4,
+                "every": 25,
+                "workers": 2,
+            }
+        }
+    )
+    data = build(cfg.dataset, log=lambda *_: None)
+    path = tmp_path_factory.mktemp("d") / "clusters.npz"
+    data.save(path)
+    return ClusterSet.load(path)
+
+
+def test_dataset_holds_labelled_clusters(small_set: ClusterSet):
+    assert len(small_set) > 200 and 0.05 < small_set.y.mean() < 0.8
+    assert set(small_set.kind[small_set.y == 1]) == {"person"}
+    assert small_set.augmented.mean() == pytest.approx(0.5, abs=0.01)  # one copy of each
+    x2d, f5 = small_set.features(FeatureSpec())
+    assert x2d.shape == (len(small_set), 145) and f5.shape == (len(small_set), 8, 8, 4)
+    assert np.allclose(f5.reshape(len(f5), -1).sum(axis=1), 1.0, atol=1e-4)
+
+
+def test_splits_keep_recordings_apart(small_set: ClusterSet):
+    s = split_by_group(small_set, 0.2, 0.2, 0)
+    groups = [set(small_set.group[i]) for i in (s.train, s.val, s.test)]
+    assert not (groups[0] & groups[1]) and not (groups[0] & groups[2]) and not (groups[1] & groups[2])
+    assert not small_set.augmented[s.test].any() and not small_set.augmented[s.val].any()
+
+
+def test_train_writes_a_checkpoint_lopf_loads(small_set: ClusterSet, tmp_path: Path):
+    cfg = TrainingConfig.model_validate(
+        {"train": {"epochs": 2, "patience": 2, "test_fraction": 0.2, "val_fraction": 0.2}}
+    ).train
+    clf, report = train(small_set, cfg, log=lambda *_: None)
+    assert report["epochs"] == 2 and {"accuracy", "precision", "recall", "f1", "confusion", "by_range"} <= set(report)
+    path = tmp_path / "det.pt"
+    clf.save(path, {"note": "test"})
+    loaded = Classifier.load(path)
+    assert loaded.meta == {"note": "test"} and loaded.norm == clf.norm
+    frame, _ = Simulation(make_scenario("crossing", seed=9, frames=1)).frame(0)
+    out = Detector.from_config(LopfConfig(), classifier=loaded).detect(frame.points)
+    assert len(out.clusters) > 0 and np.all((out.clusters.score >= 0) & (out.clusters.score <= 1))
+
+
+def test_svm_baseline_on_the_same_splits(small_set: ClusterSet):
+    f = kidono_features(small_set)
+    assert f.shape == (len(small_set), 61) and np.isfinite(f).all()
+    _, report = train_svm(small_set, split_by_group(small_set, 0.2, 0.2, 0))
+    assert report["accuracy"] > 0.6 and report["n"] > 0
+
+
+def test_denser_sensors_thin_to_sixteen_beams():
+    frame, _ = Simulation(make_scenario("campus-follow", seed=2, frames=1, sensor="hdl64e")).frame(0)
+    thin = decimate_to_vlp16(frame.points)
+    elev = np.degrees(np.arctan2(thin["z"], np.hypot(thin["x"], thin["y"])))
+    assert len(np.unique(thin["ring"])) <= 16 and len(thin) < len(frame) / 3
+    for r in np.unique(thin["ring"]):
+        assert abs(np.median(elev[thin["ring"] == r]) - VLP16_BEAMS[r]) < 0.6
+
+
+def test_real_frames_are_labelled_by_their_boxes():
+    """KITTI (HDL-64E, no ring field) thinned to 16 beams: the pedestrian becomes a person cluster."""
+    root = shared("kitti-object-openpcdet-pr653/training")
+    src = open_source(root / "velodyne")
+    labels = read_labels(root, [p.name for p in src.files])
+    frame = next(iter(src))
+    thin = decimate_to_vlp16(frame.points)
+    assert "ring" in thin.dtype.names and thin["ring"].max() <= 15
+    detector = Detector.from_config(LopfConfig(), front_end_only=True)
+    cs = frame_clusters(
+        detector, thin, labels.get(0).objects, group=0, augmenter=Augmenter(np.random.default_rng(0)), copies=1
+    )
+    people = (cs.y == 1) & ~cs.augmented
+    assert people.sum() >= 1 and np.all(cs.range_m[people] == pytest.approx(8.9, abs=1.0))
+    assert ((cs.y == 1) & cs.augmented).sum() == people.sum()  # their augmented copies are labelled too
+
+
+def test_training_config_is_strict(tmp_path: Path):
+    from lopf.errors import ConfigError
+    from training.config import load
+
+    path = tmp_path / "t.yaml"
+    path.write_text(yaml.safe_dump({"train": {"epoch": 3}}))
+    with pytest.raises(ConfigError, match="epoch"):
+        load(path)

@@ -1,0 +1,111 @@
+"""The paper's ablations on lopf's data: `python -m training.ablation --config configs/train/default.yaml`.
+
+Table III: f5 grids 8×8×16, 8×8×8, 8×8×4, 4×4×8, 4×4×4 (accuracy, µs per cluster, convergence epoch).
+Table IV: f1-f4 only (the dense branch), f5 only (the U-shaped branch), all five. Every run trains on the same
+subset of the cluster dataset with the same splits, seed and epoch cap; the tables, with the paper's numbers
+beside ours, are written to training/ablation.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from training.config import load
+from training.dataset import ClusterSet
+from training.train import train
+
+PAPER_III = {
+    (8, 8, 16): (0.887, 151, 414),
+    (8, 8, 8): (0.930, 93, 804),
+    (8, 8, 4): (0.9275, 71, 628),
+    (4, 4, 8): (0.925, 51, 623),
+    (4, 4, 4): (0.9125, 41, 707),
+}
+PAPER_IV = {"f1-f4": 0.855, "f5": 0.8825, "f1-f5": 0.9275}
+
+
+def subset_groups(data: ClusterSet, max_clusters: int, seed: int) -> ClusterSet:
+    """Whole recordings, at random, until about max_clusters clusters."""
+    rng = np.random.default_rng(seed)
+    groups = rng.permutation(np.unique(data.group))
+    sizes = np.array([(data.group == g).sum() for g in groups])
+    keep = groups[np.cumsum(sizes) <= max_clusters]
+    return data.subset(np.isin(data.group, keep))
+
+
+def run(data: ClusterSet, base, grid, use_2d=True, use_3d=True, log=print) -> dict:
+    cfg = base.model_copy(update={"grid": grid, "use_2d": use_2d, "use_3d": use_3d})
+    _, report = train(data, cfg, log=lambda *_: None)
+    log(
+        f"  grid {grid} 2d={use_2d} 3d={use_3d}: accuracy {report['accuracy']:.4f}, "
+        f"{report['us_per_cluster']:.0f} µs/cluster, {report['epochs']} epochs"
+    )
+    return {k: v for k, v in report.items() if k != "history"}
+
+
+def markdown(iii: dict, iv: dict, n: int, epochs: int) -> str:
+    lines = [
+        "# Ablations (paper Tables III and IV) on lopf's simulated cluster data",
+        "",
+        f"Each network trained on the same {n} clusters (whole recordings; recordings held out for the test), "
+        f"Adam lr 1e-3 β (0.9, 0.99), at most {epochs} epochs with early stopping. µs per cluster: lopf's "
+        "numpy inference, batches of 32, one core of this machine. Convergence epoch: the paper's, the first "
+        "epoch with training accuracy ≥ 99.9% (— when not reached); best epoch: lowest validation loss.",
+        "",
+        "## Table III: the size of f5",
+        "",
+        "| f5 grid | accuracy (ours) | accuracy (paper) | µs per cluster (ours) | µs (paper) | convergence "
+        "epoch (ours) | (paper) | best epoch (ours) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for grid, r in iii.items():
+        pa, pt, pc = PAPER_III[grid]
+        conv = r["convergence_epoch"] or "—"
+        lines.append(
+            f"| {'×'.join(map(str, grid))} | {r['accuracy']:.4f} | {pa:.4f} | {r['us_per_cluster']:.0f} | "
+            f"{pt} | {conv} | {pc} | {r['best_epoch']} |"
+        )
+    lines += [
+        "",
+        "## Table IV: the features",
+        "",
+        "| features | accuracy (ours) | accuracy (paper) | precision | recall |",
+        "|---|---|---|---|---|",
+    ]
+    for name, r in iv.items():
+        lines.append(
+            f"| {name} | {r['accuracy']:.4f} | {PAPER_IV[name]:.4f} | {r['precision']:.4f} | {r['recall']:.4f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", type=Path, default=Path("configs/train/default.yaml"))
+    ap.add_argument("--clusters", type=int, default=20000, help="clusters in the ablation's subset")
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--out", type=Path, default=Path("training/ablation.md"))
+    args = ap.parse_args()
+    cfg = load(args.config)
+    data = subset_groups(ClusterSet.load(Path(cfg.dataset.out)), args.clusters, cfg.train.seed)
+    base = cfg.train.model_copy(update={"epochs": args.epochs, "patience": 6})
+    print(f"ablation on {len(data)} clusters")
+    iii = {grid: run(data, base, grid) for grid in PAPER_III}
+    iv = {
+        "f1-f4": run(data, base, (8, 8, 4), use_3d=False),
+        "f5": run(data, base, (8, 8, 4), use_2d=False),
+        "f1-f5": iii[(8, 8, 4)],
+    }
+    args.out.write_text(markdown(iii, iv, len(data), args.epochs))
+    args.out.with_suffix(".json").write_text(
+        json.dumps({"iii": {"×".join(map(str, g)): r for g, r in iii.items()}, "iv": iv}, indent=2) + "\n"
+    )
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
