@@ -41,6 +41,64 @@ classifier:
   threshold: 0.5  # person when the CNN's person probability exceeds this
   grid: [8, 8, 4]  # the checkpoint's f5 voxel grid must be this
   threads: 1  # torch threads
+odometry:
+  mode: auto  # sensor poses: auto (the source's when it has them, else fixed) | none (fixed) | truth | kiss_icp | poses (a file)
+  poses_file: ''  # mode poses: a TUM (stamp x y z qx qy qz qw) or KITTI (3x4) poses file
+  voxel_size_m: 0.5  # kiss_icp: voxel size of its map
+  min_range_m: 0.8  # kiss_icp: closer points are not registered (the robot)
+  max_range_m: 60.0  # kiss_icp: farther points are not registered
+  deskew: true  # kiss_icp: undo the motion within a sweep (needs per-point times)
+  min_points: 300  # kiss_icp: a frame with fewer points is a failed frame
+  max_jump_m: 0.5  # kiss_icp: a frame whose pose is this far from the motion so far is a failed frame
+tracking:
+  filter: ukf  # a filter per person: ukf | pf (particle filter)
+  motion: cv  # ukf motion model: cv (constant velocity) | ct (coordinated turn)
+  accel_noise_mps2: 1.5  # process noise: a person's random acceleration
+  turn_noise_radps2: 1.0  # ct: random turn acceleration
+  measurement_noise_m: 0.1  # noise of a cluster centroid as a person's position
+  particles: 300  # pf: particles per person
+  appearance_sigma: 0.25  # pf: spread of the Hellinger distance of a good fit
+  appearance_weight: 1.0  # pf: weight of appearance in the association cost
+  gate_chi2: 9.21  # association gate on the squared Mahalanobis distance (99%)
+  weak_gate_chi2: 5.99  # ... for weak clusters (95%)
+  max_gate_m: 1.5  # and never farther than this
+  weak_score: 0.1  # clusters above this person probability may keep a confirmed track alive (1: never)
+  confirm_hits: 3  # a tentative track is confirmed after this many detections
+  tentative_timeout_s: 0.3  # a tentative track not seen for this long is removed
+  lost_after_s: 0.35  # a confirmed track not seen for this long is lost
+  remove_after_s: 3.0  # a lost track not seen for this long is removed
+  max_predict_s: 1.0  # a gap between frames longer than this is predicted as this
+  max_tracks: 64  # at most this many tracks (a frame full of detections)
+target:
+  select: auto  # auto (nearest person ahead) | position (target.at) | id (target.id)
+  at: null  # position: x, y in the first sensor frame (m)
+  id: null  # id: the track id to follow
+  select_radius_m: 1.0  # position: the person must be this close to the point
+  grab_range_m: 3.0  # auto: the person must be this close ...
+  grab_bearing_deg: 45.0  # ... and this far off the sensor's x axis at most
+  gate_m: 1.0  # the target's track must stay this close to its smoothed prediction
+  gate_growth_mps: 0.8  # while lost, the gate grows this much per second ...
+  max_gate_m: 4.0  # ... up to this; then the whole scene is searched
+  reacquired_s: 1.0  # the state stays 'reacquired' this long after a recapture
+  reid_threshold: 0.0  # the re-identifier's decision value a candidate must exceed
+  reid_other_margin: 1.0  # ... by this much more for a person seen beside the target while it was tracked
+  reid_relax: 1.0  # a newcomer this far below the threshold, and this far above every other candidate ...
+  relaxed_after_s: 0.5  # ... for this long, is taken back too
+  confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target
+  smooth_accel_noise_mps2: 1.0  # smoothed trajectory: random acceleration
+  smooth_measurement_noise_m: 0.08  # smoothed trajectory: position noise
+reid:
+  enabled: true  # the online RBF-SVM re-identifier (when off: the position gate only)
+  retrain_s: 30.0  # retrained this often (paper: 30 s) ...
+  min_interval_s: 3.0  # ... and when a new person is seen, at most this often
+  min_positive: 15  # first trained once the target has given this many samples
+  max_samples: 300  # latest samples kept, of the target and of other people each
+  sample_every_s: 0.2  # one sample per this much time
+  shipped_weight: 0.5  # weight of the shipped negatives against seen people
+  C: 10.0  # SVM regularisation
+  cue_weight: 2.0  # weight of the identity cues (height, width, clothes) against shape
+  background: true  # train in a background thread
+  activation_s: 0.5  # a model trained at sensor time t is used from t + this
 viz:
   color_by: height  # point colours in rerun
   point_radius_m: 0.02  # point size in rerun

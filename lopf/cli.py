@@ -47,6 +47,39 @@ FormatOpt = Annotated[
 ConfigOpt = Annotated[
     Path | None, typer.Option("--config", "-c", help="YAML file of config overrides.", rich_help_panel="Input")
 ]
+TargetAtOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--target-at", help="Follow the person nearest X,Y (m, first sensor frame).", rich_help_panel="Target"
+    ),
+]
+TargetIdOpt = Annotated[
+    int | None, typer.Option("--target-id", min=1, help="Follow the track with this id.", rich_help_panel="Target")
+]
+OdometryOpt = Annotated[
+    str | None,
+    typer.Option("--odometry", help="auto | none | truth | kiss_icp | poses (odometry.mode).", rich_help_panel="Input"),
+]
+
+
+def _overrides(target_at: str | None = None, target_id: int | None = None, odometry: str | None = None) -> dict:
+    """Config overrides from command-line options."""
+    out: dict = {}
+    if target_at is not None and target_id is not None:
+        raise typer.BadParameter("give --target-at or --target-id, not both", param_hint="--target-at")
+    if target_at is not None:
+        try:
+            x, y = (float(v) for v in target_at.split(","))
+        except ValueError:
+            raise typer.BadParameter(
+                f"{target_at!r}: expected X,Y in metres, e.g. 2.0,0.5", param_hint="--target-at"
+            ) from None
+        out["target"] = {"select": "position", "at": [x, y]}
+    if target_id is not None:
+        out["target"] = {"select": "id", "id": target_id}
+    if odometry is not None:
+        out["odometry"] = {"mode": odometry}
+    return out
 
 
 def _version(value: bool) -> None:
@@ -91,11 +124,11 @@ def user_errors(fn):
     return wrapper
 
 
-def _open(source: Path, topic, fmt, config):
+def _open(source: Path, topic, fmt, config, overrides: dict | None = None):
     from lopf.config import load_config
     from lopf.io import open_source
 
-    cfg = load_config(config)
+    cfg = load_config(config, overrides)
     return open_source(source, topic=topic, kind=fmt, config=cfg.source), cfg
 
 
@@ -186,6 +219,9 @@ def run(
     ] = None,
     start: Annotated[int, typer.Option("--start", min=0, help="First frame index.")] = 0,
     n_frames: Annotated[int | None, typer.Option("--n-frames", "-n", min=1, help="Number of frames.")] = None,
+    target_at: TargetAtOpt = None,
+    target_id: TargetIdOpt = None,
+    odometry: OdometryOpt = None,
 ) -> None:
     """Run lopf on a recording and write a new results folder.
 
@@ -195,7 +231,7 @@ def run(
     from lopf.io.labels import read_labels
     from lopf.io.results import new_results_dir
 
-    src, cfg = _open(source, topic, fmt, config)
+    src, cfg = _open(source, topic, fmt, config, _overrides(target_at, target_id, odometry))
     with src:
         gt = getattr(src, "ground_truth", None)  # a simulated source knows its own
         if labels is not None:
@@ -375,6 +411,61 @@ def _sensor_list(text: str) -> tuple[str, ...]:
     if unknown:
         raise typer.BadParameter(f"unknown sensor {unknown[0]!r}; known: {', '.join(SENSORS)}", param_hint="--scaling")
     return names
+
+
+@app.command(name="eval")
+@user_errors
+def eval_suite(
+    configs: Annotated[
+        list[str] | None,
+        typer.Argument(help="Configurations: ours, no-reid, pf, no-odometry, truth-poses, or YAML files."),
+    ] = None,
+    scenarios: Annotated[
+        str, typer.Option("--scenarios", "-s", help="Comma-separated scenario names, or 'all'.")
+    ] = "all",
+    seeds: Annotated[str, typer.Option("--seeds", help="Comma-separated seeds (fresh ones: not 0-5).")] = "1000,1001",
+    frames: Annotated[int | None, typer.Option("--frames", "-n", min=2, help="At most this many frames a run.")] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder under which the results folder is made.")] = Path(
+        "results"
+    ),
+) -> None:
+    """Run the simulated scenario suite for one or more configurations; write eval.md and eval.json.
+
+    [dim]Example: lopf eval ours no-reid pf no-odometry --seeds 1000,1001,1002[/dim]
+    """
+    from lopf.eval.suite import aggregate, markdown, resolve, run_one
+    from lopf.io.results import new_results_dir
+    from lopf.sim.suite import SUITE
+
+    names = configs or ["ours"]
+    cfgs = {n: resolve(n) for n in names}
+    chosen = list(SUITE) if scenarios == "all" else [s.strip() for s in scenarios.split(",") if s.strip()]
+    unknown = [s for s in chosen if s not in SUITE]
+    if unknown:
+        raise typer.BadParameter(f"unknown scenario {unknown[0]!r}; see lopf simulate --list", param_hint="--scenarios")
+    try:
+        seed_list = [int(v) for v in seeds.split(",") if v.strip()]
+    except ValueError:
+        raise typer.BadParameter(f"{seeds!r}: expected integers separated by commas", param_hint="--seeds") from None
+    folder = new_results_dir(out, "eval")
+    results: dict = {}
+    raw: dict = {}
+    for name, cfg in cfgs.items():
+        results[name], raw[name] = {}, {}
+        for scenario in chosen:
+            runs = []
+            for seed in seed_list:
+                typer.echo(f"{name}: {scenario} seed {seed}", err=True)
+                runs.append(run_one(cfg, scenario, seed, frames))
+            raw[name][scenario] = runs
+            results[name][scenario] = aggregate(runs)
+    text = markdown(results, seed_list)
+    (folder / "eval.md").write_text(text)
+    (folder / "eval.json").write_text(
+        json.dumps({"seeds": seed_list, "runs": raw, "aggregate": results}, indent=2) + "\n"
+    )
+    typer.echo(text)
+    typer.echo(f"results: {folder}")
 
 
 @app.command()

@@ -97,6 +97,95 @@ class ClassifierConfig(Strict):
     threads: int = Field(1, ge=1, description="torch threads")
 
 
+class OdometryConfig(Strict):
+    mode: Literal["auto", "none", "truth", "kiss_icp", "poses"] = Field(
+        "auto",
+        description="sensor poses: auto (the source's when it has them, else fixed) | none (fixed) | truth | "
+        "kiss_icp | poses (a file)",
+    )
+    poses_file: str = Field("", description="mode poses: a TUM (stamp x y z qx qy qz qw) or KITTI (3x4) poses file")
+    voxel_size_m: float = Field(0.5, gt=0, description="kiss_icp: voxel size of its map")
+    min_range_m: float = Field(0.8, ge=0, description="kiss_icp: closer points are not registered (the robot)")
+    max_range_m: float = Field(60.0, gt=0, description="kiss_icp: farther points are not registered")
+    deskew: bool = Field(True, description="kiss_icp: undo the motion within a sweep (needs per-point times)")
+    min_points: int = Field(300, ge=10, description="kiss_icp: a frame with fewer points is a failed frame")
+    max_jump_m: float = Field(
+        0.5, gt=0, description="kiss_icp: a frame whose pose is this far from the motion so far is a failed frame"
+    )
+
+
+class TrackingConfig(Strict):
+    filter: Literal["ukf", "pf"] = Field("ukf", description="a filter per person: ukf | pf (particle filter)")
+    motion: Literal["cv", "ct"] = Field(
+        "cv", description="ukf motion model: cv (constant velocity) | ct (coordinated turn)"
+    )
+    accel_noise_mps2: float = Field(1.5, gt=0, description="process noise: a person's random acceleration")
+    turn_noise_radps2: float = Field(1.0, gt=0, description="ct: random turn acceleration")
+    measurement_noise_m: float = Field(0.1, gt=0, description="noise of a cluster centroid as a person's position")
+    particles: int = Field(300, ge=10, le=100000, description="pf: particles per person")
+    appearance_sigma: float = Field(0.25, gt=0, description="pf: spread of the Hellinger distance of a good fit")
+    appearance_weight: float = Field(1.0, ge=0, description="pf: weight of appearance in the association cost")
+    gate_chi2: float = Field(9.21, gt=0, description="association gate on the squared Mahalanobis distance (99%)")
+    weak_gate_chi2: float = Field(5.99, gt=0, description="... for weak clusters (95%)")
+    max_gate_m: float = Field(1.5, gt=0, description="and never farther than this")
+    weak_score: float = Field(
+        0.1,
+        gt=0,
+        le=1,
+        description="clusters above this person probability may keep a confirmed track alive (1: never)",
+    )
+    confirm_hits: int = Field(3, ge=1, description="a tentative track is confirmed after this many detections")
+    tentative_timeout_s: float = Field(0.3, gt=0, description="a tentative track not seen for this long is removed")
+    lost_after_s: float = Field(0.35, gt=0, description="a confirmed track not seen for this long is lost")
+    remove_after_s: float = Field(3.0, gt=0, description="a lost track not seen for this long is removed")
+    max_predict_s: float = Field(1.0, gt=0, description="a gap between frames longer than this is predicted as this")
+    max_tracks: int = Field(64, ge=1, description="at most this many tracks (a frame full of detections)")
+
+
+class TargetConfig(Strict):
+    select: Literal["auto", "position", "id"] = Field(
+        "auto", description="auto (nearest person ahead) | position (target.at) | id (target.id)"
+    )
+    at: tuple[float, float] | None = Field(None, description="position: x, y in the first sensor frame (m)")
+    id: int | None = Field(None, ge=1, description="id: the track id to follow")
+    select_radius_m: float = Field(1.0, gt=0, description="position: the person must be this close to the point")
+    grab_range_m: float = Field(3.0, gt=0, description="auto: the person must be this close ...")
+    grab_bearing_deg: float = Field(45.0, gt=0, le=180, description="... and this far off the sensor's x axis at most")
+    gate_m: float = Field(1.0, gt=0, description="the target's track must stay this close to its smoothed prediction")
+    gate_growth_mps: float = Field(0.8, ge=0, description="while lost, the gate grows this much per second ...")
+    max_gate_m: float = Field(4.0, gt=0, description="... up to this; then the whole scene is searched")
+    reacquired_s: float = Field(1.0, ge=0, description="the state stays 'reacquired' this long after a recapture")
+    reid_threshold: float = Field(0.0, description="the re-identifier's decision value a candidate must exceed")
+    reid_other_margin: float = Field(
+        1.0, ge=0, description="... by this much more for a person seen beside the target while it was tracked"
+    )
+    reid_relax: float = Field(
+        1.0, ge=0, description="a newcomer this far below the threshold, and this far above every other candidate ..."
+    )
+    relaxed_after_s: float = Field(0.5, ge=0, description="... for this long, is taken back too")
+    confident_separation_m: float = Field(
+        1.0, gt=0, description="re-identifier samples only while nobody else is this close to the target"
+    )
+    smooth_accel_noise_mps2: float = Field(1.0, gt=0, description="smoothed trajectory: random acceleration")
+    smooth_measurement_noise_m: float = Field(0.08, gt=0, description="smoothed trajectory: position noise")
+
+
+class ReidConfig(Strict):
+    enabled: bool = Field(True, description="the online RBF-SVM re-identifier (when off: the position gate only)")
+    retrain_s: float = Field(30.0, gt=0, description="retrained this often (paper: 30 s) ...")
+    min_interval_s: float = Field(3.0, gt=0, description="... and when a new person is seen, at most this often")
+    min_positive: int = Field(15, ge=2, description="first trained once the target has given this many samples")
+    max_samples: int = Field(300, ge=10, description="latest samples kept, of the target and of other people each")
+    sample_every_s: float = Field(0.2, gt=0, description="one sample per this much time")
+    shipped_weight: float = Field(0.5, ge=0, description="weight of the shipped negatives against seen people")
+    C: float = Field(10.0, gt=0, description="SVM regularisation")
+    cue_weight: float = Field(
+        2.0, gt=0, description="weight of the identity cues (height, width, clothes) against shape"
+    )
+    background: bool = Field(True, description="train in a background thread")
+    activation_s: float = Field(0.5, ge=0, description="a model trained at sensor time t is used from t + this")
+
+
 class VizConfig(Strict):
     color_by: Literal["height", "intensity", "ring"] = Field("height", description="point colours in rerun")
     point_radius_m: float = Field(0.02, gt=0, description="point size in rerun")
@@ -109,7 +198,16 @@ class LopfConfig(Strict):
     outliers: OutlierConfig = Field(default_factory=OutlierConfig)
     clustering: ClusterConfig = Field(default_factory=ClusterConfig)
     classifier: ClassifierConfig = Field(default_factory=ClassifierConfig)
+    odometry: OdometryConfig = Field(default_factory=OdometryConfig)
+    tracking: TrackingConfig = Field(default_factory=TrackingConfig)
+    target: TargetConfig = Field(default_factory=TargetConfig)
+    reid: ReidConfig = Field(default_factory=ReidConfig)
     viz: VizConfig = Field(default_factory=VizConfig)
+
+    @field_validator("odometry", mode="before")
+    @classmethod
+    def _odometry_shorthand(cls, v):
+        return {"mode": v} if isinstance(v, str) else v  # `odometry: kiss_icp`
 
 
 def load_config(path: str | Path | None = None, overrides: dict | None = None) -> LopfConfig:

@@ -14,6 +14,7 @@ from lopf.config import LopfConfig, dump_config
 from lopf.errors import LopfError
 from lopf.eval.coverage import LabelCoverage
 from lopf.eval.detection import DetectionMetrics
+from lopf.eval.tracking import TrackingMetrics
 from lopf.io.base import Source
 from lopf.io.labels import Labels
 from lopf.io.results import ResultsWriter
@@ -35,6 +36,7 @@ class RunSummary:
     skipped: dict[str, int] = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
     rrd: Path | None = None
+    issues: dict = field(default_factory=dict)
 
     def table(self) -> list[tuple[str, str]]:
         """(name, value) rows of the end-of-run table."""
@@ -47,6 +49,18 @@ class RunSummary:
                 ("frames per second", f"{self.n_frames / max(self.wall_s, 1e-9):.1f}"),
             ]
         rows += [(f"skipped: {k}", str(v)) for k, v in self.skipped.items()]
+        rows += [(f"issue: {k}", str(v)) for k, v in self.issues.items()]
+        trk = self.metrics.get("tracking")
+        if trk and trk["frames"]:
+            rows.append(("target: tt / ids / swaps", f"{_fmt(trk['tt'])} / {trk['ids']} / {trk['swaps']}"))
+            rows.append(
+                (
+                    "recaptures (correct / wrong)",
+                    f"{trk['recaptures']} ({trk['recaptures_correct']} / {trk['recaptures_wrong']})",
+                )
+            )
+            rows.append(("target error RMS (m)", _fmt(trk["target_error_rms_m"])))
+            rows.append(("MOTA / MOTP (m) / IDF1", " / ".join(_fmt(trk[k]) for k in ("MOTA", "MOTP_m", "IDF1"))))
         det = self.metrics.get("detection")
         if det and det["frames"]:
             rows.append(("detection PPV / recall / ACC", " / ".join(_fmt(det[k]) for k in ("PPV", "recall", "ACC"))))
@@ -87,6 +101,7 @@ class OfflineRun:
         follower = Follower.from_config(self.cfg)
         coverage = LabelCoverage(self.labels) if self.labels else None
         detection = DetectionMetrics(max_range_m=self.cfg.roi.max_range_m) if self.labels else None
+        tracking = TrackingMetrics() if self.labels else None
         t_start = time.perf_counter()
         try:
             for frame, read_ms in self._timed_frames():
@@ -96,9 +111,9 @@ class OfflineRun:
                 writer.write(result, read_ms)
                 viz.log_frame(frame, result)
                 if coverage:
-                    truth = self.labels.get(frame.index)
-                    coverage.add(frame, truth)
+                    truth = coverage.add(frame, self.labels.get(frame.index))
                     detection.add(frame.xyz, result.clusters, truth)
+                    tracking.add(result, truth)
                 summary.read_ms.append(read_ms)
                 summary.n_points.append(len(frame))
                 summary.n_frames += 1
@@ -106,11 +121,25 @@ class OfflineRun:
                     progress(1)
         finally:
             summary.wall_s = time.perf_counter() - t_start
+            follower.close()
             writer.close()
             viz.close()
         summary.skipped = dict(self.source.skipped)
+        summary.issues = dict(follower.issues)
+        if follower.odometry.failures:
+            summary.issues["odometry failures (extrapolated)"] = follower.odometry.failures
         if coverage:
-            summary.metrics = {"labels": coverage.summary(), "detection": detection.summary()}
+            cov = coverage.summary()
+            if cov["frames_with_stamp_mismatch"]:
+                summary.issues["labels of another stamp (not scored)"] = cov["frames_with_stamp_mismatch"]
+            if cov["label_entries_unmatched"]:
+                summary.issues["label entries for no frame of the run"] = cov["label_entries_unmatched"]
+            summary.metrics = {
+                "labels": cov,
+                "detection": detection.summary(),
+                "tracking": tracking.summary(),
+                "speed": _speed(summary),
+            }
             writer.write_metrics(summary.metrics)
         return summary
 
@@ -122,6 +151,16 @@ class OfflineRun:
             if frame is None:
                 return
             yield frame, (time.perf_counter() - t0) * 1e3
+
+
+def _speed(s: RunSummary) -> dict:
+    """Frames per second of the whole run and the per-frame latency of the step (ms)."""
+    step = np.asarray(s.step_ms) if s.step_ms else np.zeros(1)
+    return {
+        "fps": s.n_frames / max(s.wall_s, 1e-9),
+        "latency_ms_p50": float(np.percentile(step, 50)),
+        "latency_ms_p95": float(np.percentile(step, 95)),
+    }
 
 
 def _fmt(v) -> str:

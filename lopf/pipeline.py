@@ -1,38 +1,111 @@
-"""The per-frame step (paper Fig. 2): pose, then detection; tracking and following join it as they land.
-No I/O and no drawing here: drivers do that (the detector times its own stages for frames.csv)."""
+"""The per-frame step (paper Fig. 2): pose, detection, tracking, the target; following joins it as it lands.
+No I/O and no drawing here: drivers do that (stages time themselves for frames.csv)."""
 
 from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
 
 import numpy as np
 
 from lopf.config import LopfConfig
 from lopf.detection.detector import Detector
+from lopf.odometry import Odometry
+from lopf.tracking.reid import Reidentifier
+from lopf.tracking.target import TargetManager
+from lopf.tracking.tracker import Observation, Tracker, appearance_vector
 from lopf.types import Frame, FrameResult
+
+log = logging.getLogger(__name__)
 
 
 class Follower:
-    STAGES: list[str] = list(Detector.STAGES)  # timed stages, in order (frames.csv columns)
+    STAGES: list[str] = ["odometry", *Detector.STAGES, "tracking", "target"]  # timed stages (frames.csv columns)
 
-    def __init__(self, detector: Detector):
-        self.detector = detector
+    def __init__(
+        self, detector: Detector, odometry: Odometry, tracker: Tracker, target: TargetManager, cfg: LopfConfig
+    ):
+        self.detector, self.odometry, self.tracker, self.target, self.cfg = detector, odometry, tracker, target, cfg
         self.T_world_sensor = np.eye(4)
+        self.last_ns: int | None = None
+        self.issues: Counter = Counter()  # frames out of time order, repeated, after a long gap
+        self._last: FrameResult | None = None
 
     @classmethod
     def from_config(cls, cfg: LopfConfig) -> Follower:
-        return cls(Detector.from_config(cfg))
+        reid = Reidentifier(cfg.reid) if cfg.reid.enabled else None
+        return cls(
+            Detector.from_config(cfg),
+            Odometry(cfg.odometry),
+            Tracker(cfg.tracking),
+            TargetManager(cfg.target, reid),
+            cfg,
+        )
+
+    @property
+    def reid(self) -> Reidentifier | None:
+        return self.target.reid
+
+    def close(self) -> None:
+        if self.reid is not None:
+            self.reid.close()
 
     def step(self, frame: Frame) -> FrameResult:
-        # pose: the known one when the source has it, else the first sensor frame is the world
-        if frame.T_world_sensor is not None:
-            self.T_world_sensor = frame.T_world_sensor
+        ms: dict[str, float] = {}
+        t0 = time.perf_counter()
+        in_order = self.last_ns is None or frame.stamp_ns > self.last_ns
+        if not in_order:
+            self.issues["repeated frames" if frame.stamp_ns == self.last_ns else "frames out of time order"] += 1
+            if self.issues.total() == 1:
+                log.warning("frame %d: its stamp is not after the last frame's; it is not tracked", frame.index)
+        elif self.last_ns is not None and (frame.stamp_ns - self.last_ns) * 1e-9 > 1.0:
+            self.issues["gaps over 1 s"] += 1
+        # pose
+        if in_order:
+            self.T_world_sensor = self.odometry.pose(frame)
+        ms["odometry"] = (time.perf_counter() - t0) * 1e3
         # people in the scan
         found = self.detector.detect(frame.points)
-        return FrameResult(
+        ms.update(found.timings_ms)
+        result = FrameResult(
             frame_index=frame.index,
             stamp_ns=frame.stamp_ns,
             n_points=len(frame),
-            timings_ms=found.timings_ms,
+            timings_ms=ms,
             detections=found.detections,
             clusters=found.clusters,
             T_world_sensor=self.T_world_sensor,
         )
+        if not in_order:  # tracks and target as they were
+            if self._last is not None:
+                result.tracks, result.target = self._last.tracks, self._last.target
+            return result
+        self.last_ns = frame.stamp_ns
+        # tracks in the world frame
+        t = time.perf_counter()
+        people, weak = self._observations(found.clusters)
+        result.tracks = self.tracker.step(frame.stamp_ns, people, weak)
+        ms["tracking"] = (time.perf_counter() - t) * 1e3
+        # the target
+        t = time.perf_counter()
+        result.target = self.target.step(frame.stamp_ns, self.tracker.tracks, result.tracks, self.T_world_sensor)
+        result.reid_verdicts = list(self.target.verdicts)
+        ms["target"] = (time.perf_counter() - t) * 1e3
+        self._last = result
+        return result
+
+    def _observations(self, clusters) -> tuple[list[Observation], list[Observation]]:
+        """Person detections, and the weaker clusters that may keep a track alive, in the world frame."""
+        if clusters is None or len(clusters) == 0:
+            return [], []
+        T = self.T_world_sensor
+        c = clusters.centroid @ T[:3, :3].T + T[:3, 3]
+        person = clusters.is_person
+        weak = ~person & (clusters.score > self.cfg.tracking.weak_score)
+        out: tuple[list, list] = ([], [])
+        for which, mask in ((0, person), (1, weak)):
+            for i in np.flatnonzero(mask):
+                d = clusters.detection(i)
+                out[which].append(Observation(c[i, :2], float(c[i, 2]), d, appearance_vector(d)))
+        return out

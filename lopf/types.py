@@ -65,6 +65,12 @@ class Detection:
     score: float  # person probability
     n_points: int
     features: np.ndarray | None = None  # (F,) as fed to the classifier, kept for re-identification
+    intensity_hist: np.ndarray | None = None  # (8,) share of the points in each intensity band (INTENSITY_BANDS)
+    top_m: float = float("nan")  # height of the cluster's top above the ground (nan: no ground found)
+    intensity_profile: np.ndarray | None = None  # (2,) mean intensity of the legs and of the torso (nan: unseen)
+
+
+INTENSITY_BANDS = (0.0, 5.0, 10.0, 20.0, 35.0, 50.0, 75.0, 100.0, np.inf)  # Velodyne: 0-100 diffuse, above: retro
 
 
 @dataclass(slots=True)
@@ -108,3 +114,4 @@ class FrameResult:
     command: Command | None = None
     T_world_sensor: np.ndarray = field(default_factory=lambda: np.eye(4))
     clusters: object | None = None  # the detector's candidate clusters (lopf.detection.detector.Clusters)
+    reid_verdicts: list[tuple[int, float]] = field(default_factory=list)  # (track id, decision) while lost

@@ -89,21 +89,30 @@ def main() -> None:
     ap.add_argument("--clusters", type=int, default=20000, help="clusters in the ablation's subset")
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--out", type=Path, default=Path("training/ablation.md"))
+    ap.add_argument("--fresh", action="store_true", help="ignore the results of an earlier, interrupted run")
     args = ap.parse_args()
     cfg = load(args.config)
     data = subset_groups(ClusterSet.load(Path(cfg.dataset.out)), args.clusters, cfg.train.seed)
     base = cfg.train.model_copy(update={"epochs": args.epochs, "patience": 6})
     print(f"ablation on {len(data)} clusters")
-    iii = {grid: run(data, base, grid) for grid in PAPER_III}
+    # each finished run is kept in the JSON at once, so an interrupted ablation resumes where it stopped
+    store = args.out.with_suffix(".json")
+    done = json.loads(store.read_text()) if store.exists() and not args.fresh else {}
+    done = {k: v for k, v in done.items() if k.startswith(("iii:", "iv:"))}
+
+    def cached(key: str, *a, **kw) -> dict:
+        if key not in done:
+            done[key] = run(data, base, *a, **kw)
+            store.write_text(json.dumps(done, indent=2) + "\n")
+        return done[key]
+
+    iii = {grid: cached("iii:" + "×".join(map(str, grid)), grid) for grid in PAPER_III}
     iv = {
-        "f1-f4": run(data, base, (8, 8, 4), use_3d=False),
-        "f5": run(data, base, (8, 8, 4), use_2d=False),
+        "f1-f4": cached("iv:f1-f4", (8, 8, 4), use_3d=False),
+        "f5": cached("iv:f5", (8, 8, 4), use_2d=False),
         "f1-f5": iii[(8, 8, 4)],
     }
     args.out.write_text(markdown(iii, iv, len(data), args.epochs))
-    args.out.with_suffix(".json").write_text(
-        json.dumps({"iii": {"×".join(map(str, g)): r for g, r in iii.items()}, "iv": iv}, indent=2) + "\n"
-    )
     print(f"wrote {args.out}")
 
 

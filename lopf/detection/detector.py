@@ -14,7 +14,7 @@ from lopf.detection.features import Features, compute_features
 from lopf.detection.ground import GroundPlane
 from lopf.detection.neighbours import neighbourhood
 from lopf.detection.outliers import OutlierFilter
-from lopf.types import Detection
+from lopf.types import INTENSITY_BANDS, Detection
 
 
 @dataclass
@@ -28,9 +28,27 @@ class Clusters:
     features: Features
     score: np.ndarray  # (K,) person probability
     is_person: np.ndarray  # (K,)
+    intensity_hist: np.ndarray | None = None  # (K, 8)
+    top_m: np.ndarray | None = None  # (K,) top above the ground
+    profile: np.ndarray | None = None  # (K, 2) mean intensity of legs and torso
 
     def __len__(self) -> int:
         return len(self.score)
+
+    def detection(self, i: int) -> Detection:
+        """Cluster i as a Detection (sensor frame), with what re-identification needs."""
+        f = self.features
+        return Detection(
+            center_m=self.centroid[i],
+            size_m=self.boxes.size[i],
+            yaw_rad=float(self.boxes.yaw[i]),
+            score=float(self.score[i]),
+            n_points=int(self.n_points[i]),
+            features=np.concatenate([[f.f1[i], f.f2[i]], f.f3[i].ravel(), f.f4[i].ravel(), f.f5[i].ravel()]),
+            intensity_hist=None if self.intensity_hist is None else self.intensity_hist[i],
+            top_m=float("nan") if self.top_m is None else float(self.top_m[i]),
+            intensity_profile=None if self.profile is None else self.profile[i],
+        )
 
 
 @dataclass
@@ -43,6 +61,7 @@ class Segments:
     boxes: Boxes
     ground: np.ndarray  # (N_frame,) bool
     n_frame: int
+    height: np.ndarray | None = None  # of the kept points above the ground plane (None: no plane)
 
     def frame_labels(self) -> np.ndarray:
         out = np.full(self.n_frame, -1, dtype=np.int64)
@@ -56,6 +75,35 @@ class DetectionOutput:
     clusters: Clusters
     ground: np.ndarray  # (N_frame,) bool
     timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+def cluster_cues(labels: np.ndarray, k: int, intensity: np.ndarray | None, height: np.ndarray | None):
+    """Per cluster: the share of its points in each intensity band ((k, 8); uniform without intensities), the
+    height of its top above the ground ((k,); nan without a ground plane), and the mean intensity of the legs
+    and of the torso ((k, 2): points 0.2-0.8 m and 1.0-1.5 m above the ground; nan where none or unknown)."""
+    member = labels >= 0
+    lab = labels[member]
+    bands = len(INTENSITY_BANDS) - 1
+    profile = np.full((k, 2), np.nan)
+    if intensity is None or k == 0:
+        hist = np.full((k, bands), 1.0 / bands)
+    else:
+        inten = intensity[member].astype(np.float64)
+        band = np.clip(np.searchsorted(INTENSITY_BANDS, inten, side="right") - 1, 0, bands - 1)
+        hist = np.bincount(lab * bands + band, minlength=k * bands).reshape(k, bands).astype(np.float64)
+        hist /= np.maximum(hist.sum(axis=1, keepdims=True), 1)
+        if height is not None:
+            h = height[member]
+            for j, (lo, hi) in enumerate(((0.2, 0.8), (1.0, 1.5))):
+                inside = (h >= lo) & (h < hi)
+                n = np.bincount(lab[inside], minlength=k)
+                total = np.bincount(lab[inside], inten[inside], minlength=k)
+                profile[:, j] = np.where(n >= 3, total / np.maximum(n, 1), np.nan)
+    top = np.full(k, np.nan)
+    if height is not None and k:
+        top = np.full(k, -np.inf)
+        np.maximum.at(top, lab, height[member])
+    return hist, top, profile
 
 
 class Detector:
@@ -134,7 +182,7 @@ class Detector:
         # Euclidean clusters, dp-means splits, size filters
         labels, boxes = self.clusterer.cluster(p, nb, height)
         lap("clusters")
-        return Segments(xyz=p, index=roi, labels=labels, boxes=boxes, ground=ground, n_frame=n)
+        return Segments(xyz=p, index=roi, labels=labels, boxes=boxes, ground=ground, n_frame=n, height=height)
 
     def detect(self, points: np.ndarray) -> DetectionOutput:
         ms: dict[str, float] = {}
@@ -154,16 +202,7 @@ class Detector:
         )
         person = score > self.classifier.threshold
         clusters = Clusters(seg.frame_labels(), boxes, centroid, cnt, feats, score, person)
-        flat = feats.flat_2d()
-        dets = [
-            Detection(
-                center_m=centroid[i],
-                size_m=boxes.size[i],
-                yaw_rad=float(boxes.yaw[i]),
-                score=float(score[i]),
-                n_points=int(cnt[i]),
-                features=np.concatenate([flat[i], feats.f5[i].ravel()]),
-            )
-            for i in np.flatnonzero(person)
-        ]
+        intensity = points["intensity"][seg.index] if "intensity" in points.dtype.names else None
+        clusters.intensity_hist, clusters.top_m, clusters.profile = cluster_cues(labels, k, intensity, seg.height)
+        dets = [clusters.detection(i) for i in np.flatnonzero(person)]
         return DetectionOutput(dets, clusters, seg.ground, ms)

@@ -16,19 +16,23 @@ class LabelCoverage:
         self.person_range_m: list[float] = []
         self.stamp_mismatch = 0
 
-    def add(self, frame: Frame, lf: LabelFrame | None) -> None:
+    def add(self, frame: Frame, lf: LabelFrame | None) -> LabelFrame | None:
+        """Count a frame's labels; returns them when they belong to this frame (None when their stamp says they
+        are another frame's: such labels are not scored)."""
         self.frames_seen += 1
         if lf is None:
-            return
-        self.frames_labelled += 1
-        self.objects += len(lf.objects)
+            return None
         if lf.stamp_ns is not None and abs(lf.stamp_ns - frame.stamp_ns) > 50_000_000:
             self.stamp_mismatch += 1
+            return None
+        self.frames_labelled += 1
+        self.objects += len(lf.objects)
         xyz = frame.xyz
         for box in lf.objects:
             if box.is_person:
                 self.person_points.append(int(box.contains(xyz).sum()))
                 self.person_range_m.append(float(np.hypot(*box.center_m[:2])))
+        return lf
 
     def summary(self) -> dict:
         pts = np.asarray(self.person_points)

@@ -1,6 +1,8 @@
 """Rerun recordings. Entity paths mirror the frames: `world/lidar` is the sensor in the world and
-`world/lidar/points` its scan; `world/detections`, `world/tracks`, `world/target` and `world/robot` sit beside
-it. Two timelines: `sensor_time` (the frame's stamp) and `frame` (its index)."""
+`world/lidar/points` its scan, `world/lidar/clusters` its candidate clusters; `world/detections` (boxes),
+`world/tracks`, `world/target` (with `world/target/trajectory`), `world/reid` (the re-identifier's verdicts while
+the target is lost) and `world/robot` sit beside it; `log/target` notes every change of the target's state.
+Two timelines: `sensor_time` (the frame's stamp) and `frame` (its index)."""
 
 from __future__ import annotations
 
@@ -53,6 +55,11 @@ class RerunVisualizer:
         self.rec = rr.RecordingStream("lopf")
         self.rec.save(str(path))
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        self._trajectory: list[np.ndarray] = []
+        self._status = ""
+        self._had_verdicts = False
+
+    TRAJECTORY = 300  # positions of the target's trail
 
     def log_frame(self, frame: Frame, result: FrameResult) -> None:
         rr, rec = self.rr, self.rec
@@ -75,6 +82,61 @@ class RerunVisualizer:
             )
         boxes = [(d.center_m, d.size_m, d.yaw_rad, f"person {d.score:.2f}") for d in result.detections]
         self._log_boxes("world/detections", pose, boxes)
+        self._log_tracks(result)
+
+    def _log_tracks(self, result: FrameResult) -> None:
+        """Tracks in their id's colour, the target ringed, its smoothed trajectory, the re-identifier's verdicts."""
+        rr, rec = self.rr, self.rec
+        live = [t for t in result.tracks if t.state.value in ("confirmed", "lost")]
+        if live:
+            rec.log(
+                "world/tracks",
+                rr.Points3D(
+                    np.array([t.position_m for t in live]),
+                    colors=_ID_COLOURS[np.array([t.track_id for t in live]) % len(_ID_COLOURS)],
+                    radii=[0.12 if t.state.value == "confirmed" else 0.06 for t in live],
+                    labels=[f"{t.track_id}" + ("" if t.state.value == "confirmed" else " (lost)") for t in live],
+                ),
+            )
+        else:
+            rec.log("world/tracks", rr.Clear(recursive=False))
+        tg = result.target
+        if tg.position_world_m is not None:
+            self._trajectory.append(tg.position_world_m.copy())
+            del self._trajectory[: -self.TRAJECTORY]
+            colour = [40, 220, 60] if tg.status.value in ("tracking", "reacquired") else [240, 160, 20]
+            rec.log(
+                "world/target",
+                rr.Points3D(
+                    [tg.position_world_m],
+                    colors=[colour],
+                    radii=0.25,
+                    labels=[f"target {tg.target_id}: {tg.status.value}"],
+                ),
+            )
+            rec.log(
+                "world/target/trajectory", rr.LineStrips3D([np.array(self._trajectory)], colors=[colour], radii=0.02)
+            )
+        if tg.status.value != self._status:
+            rec.log("log/target", rr.TextLog(f"target {tg.target_id}: {tg.status.value}"))
+            self._status = tg.status.value
+        verdicts = getattr(result, "reid_verdicts", None) or []
+        if verdicts:
+            pos = {t.track_id: t.position_m for t in result.tracks}
+            shown = [(i, s) for i, s in verdicts if i in pos]
+            if shown:
+                rec.log(
+                    "world/reid",
+                    rr.Points3D(
+                        np.array([pos[i] + [0, 0, 1.0] for i, _ in shown]),
+                        colors=[[40, 220, 60] if s > 0 else [220, 40, 40] for _, s in shown],
+                        radii=0.05,
+                        labels=[f"re-id {s:+.2f}" for _, s in shown],
+                    ),
+                )
+        elif self._had_verdicts:
+            rec.log("world/reid", rr.Clear(recursive=False))
+        self._had_verdicts = bool(verdicts)
 
     def _log_boxes(self, path: str, pose: np.ndarray, boxes: list) -> None:
         """Boxes given in the sensor frame, logged in the world frame."""

@@ -1,0 +1,35 @@
+"""Global nearest neighbour: one optimal assignment of detections to tracks over gated costs (the Hungarian
+method, scipy's `linear_sum_assignment`), not a greedy match one track at a time."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+CHI2_2D = {0.95: 5.991, 0.99: 9.210, 0.999: 13.816}  # gates on a squared Mahalanobis distance in 2D
+
+
+def mahalanobis2(z: np.ndarray, zp: np.ndarray, S: np.ndarray) -> np.ndarray:
+    """(T, D) squared Mahalanobis distances of detections z (D, 2) from the predicted measurements zp (T, 2) with
+    innovation covariances S (T, 2, 2)."""
+    if len(zp) == 0 or len(z) == 0:
+        return np.zeros((len(zp), len(z)))
+    d = z[None, :, :] - zp[:, None, :]
+    Si = np.linalg.inv(S)
+    return np.einsum("tdi,tij,tdj->td", d, Si, d)
+
+
+def assign(cost: np.ndarray, allowed: np.ndarray) -> list[tuple[int, int]]:
+    """Pairs (row, column) of the cheapest assignment using only allowed entries; rows and columns may stay
+    unassigned."""
+    if cost.size == 0 or not allowed.any():
+        return []
+    rows = np.flatnonzero(allowed.any(axis=1))
+    cols = np.flatnonzero(allowed.any(axis=0))
+    sub, ok = cost[np.ix_(rows, cols)], allowed[np.ix_(rows, cols)]
+    # forbidden pairs cost more than any set of allowed ones: they are chosen only where nothing else is left,
+    # and dropped afterwards
+    big = (np.abs(sub[ok]).sum() + 1.0) * 2
+    r, c = linear_sum_assignment(np.where(ok, sub, big))
+    keep = ok[r, c]
+    return list(zip(rows[r[keep]].tolist(), cols[c[keep]].tolist(), strict=True))

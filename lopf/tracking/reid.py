@@ -1,0 +1,183 @@
+"""The online re-identifier (paper §III-B): an RBF-SVM that tells the target from everything else, trained on
+samples labelled automatically while tracking is confident — the target's clusters positive, other people's
+negative — and on object and passer-by negatives shipped with lopf (collected in the simulator by
+`python -m training.reid_negatives`), so that it works before any other person has been seen. The set is
+bounded (the latest samples of each kind). It is retrained on a timer (paper: 30 s) and when the scene changes
+(a person not seen before), in a background thread, off the frame loop; it is dormant while the target is
+tracked and consulted only when the target is lost.
+
+Features: the classifier's shape features f3-f5 and cues that tell people apart — the height of the top above
+the ground, the box's height, width and depth, and the intensities of the clothes on legs and torso (a
+histogram of the whole cluster changes between front and back; the clothes do not). f1 and f2 (the number of
+points and the nearest range) say how far a person is, not who: they are left out. Every feature is
+standardised; the cues are weighted so that, together, they count `cue_weight` times as much as the 399 shape
+values in the RBF kernel.
+
+A model trained at sensor time t is put to use at the first frame at or after t + `activation_s`: the result
+of a run does not depend on how fast the machine trains (offline runs wait for it there, live ones never have
+to).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from lopf.types import Detection
+
+log = logging.getLogger(__name__)
+
+N_SHAPE = 399  # f3 (98), f4 (45), f5 (256)
+
+
+N_CUES = 6
+
+
+def cue_vector(d: Detection) -> np.ndarray:
+    """(6,) top height, box height, width, depth, mean intensity of the legs and of the torso (clothes; where a
+    band is unseen, the other's value or the cluster's overall level)."""
+    l, w, h = (float(v) for v in d.size_m)
+    top = d.top_m if np.isfinite(d.top_m) else h
+    prof = np.full(2, np.nan) if d.intensity_profile is None else np.asarray(d.intensity_profile, float)
+    if np.isnan(prof).all():
+        hist = d.intensity_hist if d.intensity_hist is not None else np.full(8, 1 / 8)
+        mids = np.array([2.5, 7.5, 15, 27.5, 42.5, 62.5, 87.5, 150.0])
+        prof = np.full(2, float(hist @ mids))
+    prof = np.where(np.isnan(prof), np.nanmean(prof), prof)
+    return np.array([top, h, max(l, w), min(l, w), prof[0], prof[1]])
+
+
+def reid_vector(d: Detection) -> np.ndarray:
+    """The re-identifier's raw features of a detection: f3-f5 then the cues."""
+    shape = d.features[2:] if d.features is not None else np.zeros(N_SHAPE)
+    return np.concatenate([shape.astype(np.float64), cue_vector(d)])
+
+
+def shipped_negatives() -> Path:
+    return Path(str(resources.files("lopf") / "data" / "reid_negatives.npz"))
+
+
+class ReidModel:
+    """A fitted SVM with its standardisation."""
+
+    def __init__(self, svm, mean: np.ndarray, scale: np.ndarray, n_pos: int, n_neg: int):
+        self.svm, self.mean, self.scale, self.n_pos, self.n_neg = svm, mean, scale, n_pos, n_neg
+
+    def decision(self, X: np.ndarray) -> np.ndarray:
+        return self.svm.decision_function((X - self.mean) / self.scale)
+
+
+def fit_model(pos: np.ndarray, neg: np.ndarray, weights: np.ndarray, C: float, cue_weight: float = 2.0) -> ReidModel:
+    from sklearn.svm import SVC
+
+    X = np.vstack([pos, neg])
+    y = np.r_[np.ones(len(pos)), np.zeros(len(neg))]
+    mean = X.mean(axis=0)
+    scale = X.std(axis=0) + 1e-6
+    n_cue = X.shape[1] - N_SHAPE
+    scale[N_SHAPE:] /= np.sqrt(cue_weight * N_SHAPE / max(n_cue, 1))  # the cues' weight against the shape values
+    sw = np.r_[np.full(len(pos), len(neg) / max(len(pos), 1)), weights]
+    svm = SVC(kernel="rbf", C=C, gamma="scale")
+    svm.fit((X - mean) / scale, y, sample_weight=sw)
+    return ReidModel(svm, mean, scale, len(pos), len(neg))
+
+
+class Reidentifier:
+    def __init__(self, cfg, negatives_path: Path | None = None):
+        self.cfg = cfg
+        self.pos: deque = deque(maxlen=cfg.max_samples)
+        self.neg: deque = deque(maxlen=cfg.max_samples)  # (features, person id)
+        self.fixed = self._load_negatives(negatives_path)
+        self.model: ReidModel | None = None
+        self._pending: tuple[Future, int] | None = None  # (training, activation stamp)
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lopf-reid") if cfg.background else None
+        self._last_train_ns: int | None = None
+        self._last_sample_ns: int | None = None
+        self._seen_people: set[int] = set()
+        self._trained_people: set[int] = set()
+        self.trainings = 0
+        self.train_ms: list[float] = []
+
+    def _load_negatives(self, path: Path | None) -> np.ndarray:
+        path = path or shipped_negatives()
+        if not path.is_file():
+            log.warning(
+                "%s: no shipped re-identification negatives; the re-identifier starts from seen people only", path
+            )
+            return np.zeros((0, N_SHAPE + N_CUES))
+        with np.load(path) as z:
+            return np.asarray(z["features"], dtype=np.float64)
+
+    def observe(self, stamp_ns: int, target: Detection, others: list[tuple[int, Detection]]) -> None:
+        """Samples from a confident frame: the target's detection and those of other people (track ids)."""
+        if self._last_sample_ns is not None and (stamp_ns - self._last_sample_ns) * 1e-9 < self.cfg.sample_every_s:
+            return
+        self._last_sample_ns = stamp_ns
+        self.pos.append(reid_vector(target))
+        for pid, d in others:
+            self.neg.append((reid_vector(d), pid))
+            self._seen_people.add(pid)
+
+    def tick(self, stamp_ns: int) -> None:
+        """Start a retraining when due; put a finished one to use when its activation time has come."""
+        if self._pending is not None:
+            future, active_at = self._pending
+            if stamp_ns >= active_at or (self._pool is None):
+                try:
+                    self.model = future.result()  # waits only if this machine trained slower than activation_s
+                    self.trainings += 1
+                except Exception as err:  # a failed fit keeps the previous model
+                    log.warning("re-identifier training failed: %s", err)
+                self._pending = None
+        if self._pending is not None or len(self.pos) < self.cfg.min_positive:
+            return
+        due = self._last_train_ns is None or (stamp_ns - self._last_train_ns) * 1e-9 >= self.cfg.retrain_s
+        changed = bool(self._seen_people - self._trained_people)
+        if not (due or (changed and (stamp_ns - (self._last_train_ns or 0)) * 1e-9 >= self.cfg.min_interval_s)):
+            return
+        self._last_train_ns = stamp_ns
+        self._trained_people = set(self._seen_people)
+        pos = np.array(self.pos)
+        seen = np.array([f for f, _ in self.neg]) if self.neg else np.zeros((0, pos.shape[1]))
+        neg = np.vstack([seen, self.fixed]) if len(self.fixed) else seen
+        weights = np.r_[np.full(len(seen), 1.0), np.full(len(self.fixed), self.cfg.shipped_weight)]
+        job = (pos, neg, weights, self.cfg.C, self.cfg.cue_weight)
+        if self._pool is None:
+            self._pending = (_done(self._fit(*job)), stamp_ns)
+        else:
+            self._pending = (self._pool.submit(self._fit, *job), stamp_ns + int(self.cfg.activation_s * 1e9))
+        if self._pool is None:
+            self.tick(stamp_ns)
+
+    def _fit(self, pos, neg, weights, C, cue_weight) -> ReidModel:
+        import time
+
+        t0 = time.perf_counter()
+        model = fit_model(pos, neg, weights, C, cue_weight)
+        self.train_ms.append((time.perf_counter() - t0) * 1e3)
+        return model
+
+    @property
+    def ready(self) -> bool:
+        return self.model is not None
+
+    def scores(self, detections: list[Detection]) -> np.ndarray:
+        """Decision values (> threshold: the target) of candidate detections; nan without a model."""
+        if self.model is None or not detections:
+            return np.full(len(detections), np.nan)
+        return self.model.decision(np.array([reid_vector(d) for d in detections]))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _done(value) -> Future:
+    f: Future = Future()
+    f.set_result(value)
+    return f

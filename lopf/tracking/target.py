@@ -1,0 +1,245 @@
+"""The one person to follow: selection, the position gate, lost and reacquired, and a Kalman-smoothed
+trajectory.
+
+Selection (`target.select`): `auto` grabs the nearest confirmed person ahead (within `grab_range_m` and
+`grab_bearing_deg` of the sensor's x axis) as soon as one is there; `position` the confirmed person nearest to a
+point given in the first sensor frame (`--target-at X,Y`); `id` a track id (`--target-id N`).
+
+While tracking, the target's track must stay inside the gate: a circle of `gate_m` around the smoothed
+prediction of where the target is. When the track is lost, removed, or leaves the gate, the target is lost;
+the gate then grows with the time lost (`gate_growth_mps`, up to `max_gate_m`) and a confirmed person inside
+it, the nearest, is taken back — if the re-identifier (consulted only now) says it is the target, or while the
+re-identifier has no model yet. A newcomer the re-identifier scores a little below its threshold
+(`reid_relax`) is taken when it stands out from every other candidate for `relaxed_after_s`: people who
+come back show the side they never showed while followed. Past the gate's largest size, the whole scene is
+searched with the re-identifier alone. Tracks that were seen beside the target while it was tracked are other
+people and never taken. A recapture keeps the target's id: `target_id` is the id of the first track followed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from lopf.tracking.reid import Reidentifier
+from lopf.tracking.tracker import TrackRecord
+from lopf.types import TargetState, TargetStatus, Track, TrackState
+
+
+class Smoother:
+    """A constant-velocity Kalman filter (filterpy) over the target's positions: the trajectory lopf reports
+    and the gate's centre."""
+
+    def __init__(self, accel_noise: float, meas_sigma_m: float):
+        self.q, self.r = accel_noise, meas_sigma_m
+        self.kf: KalmanFilter | None = None
+
+    def reset(self, xy: np.ndarray) -> None:
+        kf = KalmanFilter(dim_x=4, dim_z=2)
+        kf.x = np.array([xy[0], xy[1], 0.0, 0.0])
+        kf.P = np.diag([0.05, 0.05, 1.0, 1.0])
+        kf.H = np.array([[1.0, 0, 0, 0], [0, 1.0, 0, 0]])
+        kf.R = np.eye(2) * self.r**2
+        self.kf = kf
+
+    def predict(self, dt: float) -> None:
+        if self.kf is None or dt <= 0:
+            return
+        kf = self.kf
+        kf.F = np.array([[1, 0, dt, 0], [0, 1, 0, dt], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
+        a, b, c = dt**4 / 4, dt**3 / 2, dt**2
+        kf.Q = self.q**2 * np.array([[a, 0, b, 0], [0, a, 0, b], [b, 0, c, 0], [0, b, 0, c]])
+        kf.predict()
+
+    def update(self, xy: np.ndarray) -> None:
+        self.kf.update(xy)
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.kf.x[:2].copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.kf.x[2:4].copy()
+
+
+class TargetManager:
+    def __init__(self, cfg, reid: Reidentifier | None):
+        self.cfg, self.reid = cfg, reid
+        self.smoother = Smoother(cfg.smooth_accel_noise_mps2, cfg.smooth_measurement_noise_m)
+        self.reset()
+
+    def reset(self) -> None:
+        self.target_id: int | None = None  # reported id (the first track followed)
+        self.track_id: int | None = None  # the track followed now
+        self.status = TargetStatus.NONE
+        self.lost_since_ns: int | None = None
+        self.reacquired_ns: int | None = None
+        self.last_ns: int | None = None
+        self.others: set[int] = set()  # tracks seen beside the target: not the target
+        self.z_m = 0.0
+        self.select_point_w: np.ndarray | None = None
+        self.recaptures = 0
+        self._relaxed: tuple[int, int] | None = None  # (track id, since) of a newcomer under the relaxed rule
+        self.verdicts: list[tuple[int, float]] = []  # this frame's re-identifier verdicts (track id, score)
+
+    def step(
+        self, stamp_ns: int, records: list[TrackRecord], tracks: list[Track], T_world_sensor: np.ndarray
+    ) -> TargetState:
+        dt = 0.0 if self.last_ns is None else (stamp_ns - self.last_ns) * 1e-9
+        self.last_ns = stamp_ns
+        self.verdicts = []
+        by_id = {t.track_id: (r, t) for r, t in zip(records, tracks, strict=True)}
+        if self.status == TargetStatus.NONE:
+            self._select(stamp_ns, by_id, T_world_sensor)
+        else:
+            self.smoother.predict(dt)
+            self._follow(stamp_ns, by_id)
+        if self.reid is not None:
+            self.reid.tick(stamp_ns)
+        return self._state(T_world_sensor)
+
+    # -- selection
+    def _select(self, stamp_ns: int, by_id: dict, T_ws: np.ndarray) -> None:
+        cfg = self.cfg
+        confirmed = [(r, t) for r, t in by_id.values() if r.state == TrackState.CONFIRMED and r.detection is not None]
+        pick = None
+        if cfg.select == "id":
+            pick = next(((r, t) for r, t in confirmed if r.track_id == cfg.id), None)
+        elif cfg.select == "position":
+            if self.select_point_w is None:  # the point is given in the first sensor frame
+                p = np.array([cfg.at[0], cfg.at[1], 0.0, 1.0])
+                self.select_point_w = (T_ws @ p)[:2]
+            near = [(np.linalg.norm(t.position_m[:2] - self.select_point_w), r, t) for r, t in confirmed]
+            near = [n for n in near if n[0] <= cfg.select_radius_m]
+            pick = min(near, key=lambda n: n[0])[1:] if near else None
+        else:
+            inv = np.linalg.inv(T_ws)
+            best = None
+            for r, t in confirmed:
+                p = inv @ np.array([*t.position_m[:2], self.z_m, 1.0])
+                d, bearing = float(np.hypot(p[0], p[1])), float(np.degrees(np.arctan2(p[1], p[0])))
+                if d <= cfg.grab_range_m and abs(bearing) <= cfg.grab_bearing_deg and (best is None or d < best[0]):
+                    best = (d, r, t)
+            pick = best[1:] if best else None
+        if pick is None:
+            return
+        r, t = pick
+        self.target_id = self.track_id = r.track_id
+        self.status = TargetStatus.TRACKING
+        self.smoother.reset(t.position_m[:2])
+        self.z_m = t.position_m[2]
+
+    # -- following
+    def _gate_radius(self, stamp_ns: int) -> float:
+        cfg = self.cfg
+        if self.lost_since_ns is None:
+            return cfg.gate_m
+        lost_s = (stamp_ns - self.lost_since_ns) * 1e-9
+        return min(cfg.gate_m + cfg.gate_growth_mps * lost_s, cfg.max_gate_m)
+
+    def _follow(self, stamp_ns: int, by_id: dict) -> None:
+        cfg = self.cfg
+        mine = by_id.get(self.track_id)
+        centre = self.smoother.position
+        if self.status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED):
+            ok = (
+                mine is not None
+                and mine[0].state == TrackState.CONFIRMED
+                and np.linalg.norm(mine[1].position_m[:2] - centre) <= self._gate_radius(stamp_ns) + 0.5 * cfg.gate_m
+            )
+            if ok:
+                self._update(stamp_ns, mine, by_id)
+                if self.status == TargetStatus.REACQUIRED and (stamp_ns - self.reacquired_ns) * 1e-9 > cfg.reacquired_s:
+                    self.status = TargetStatus.TRACKING
+                return
+            self.status = TargetStatus.LOST
+            self.lost_since_ns = stamp_ns
+            if mine is not None and mine[0].state == TrackState.CONFIRMED:
+                self.others.add(self.track_id)  # the track went elsewhere: whoever it follows now is not the target
+            return
+        # lost: the own track may come back by itself, inside the gate
+        radius = self._gate_radius(stamp_ns)
+        if mine is not None and mine[0].state == TrackState.CONFIRMED and mine[0].detection is not None:
+            if np.linalg.norm(mine[1].position_m[:2] - centre) <= radius:
+                self._recapture(stamp_ns, mine, by_id)
+                return
+        cands = [(r, t) for r, t in by_id.values() if r.state == TrackState.CONFIRMED and r.detection is not None]
+        if not cands:
+            return
+        d = np.array([np.linalg.norm(t.position_m[:2] - centre) for _, t in cands])
+        other = np.array([r.track_id in self.others for r, _ in cands])
+        whole_scene = radius >= cfg.max_gate_m
+        if self.reid is not None and self.reid.ready:
+            scores = self.reid.scores([r.detection for r, _ in cands])
+            self.verdicts = [(r.track_id, float(s)) for (r, _), s in zip(cands, scores, strict=True)]
+            # someone seen beside the target is taken only on a clear verdict (the tracker may have swapped ids)
+            ok = (scores > cfg.reid_threshold) & (~other | (scores > cfg.reid_threshold + cfg.reid_other_margin))
+            if not whole_scene:
+                ok &= d <= radius
+            if ok.any():
+                i = (
+                    int(np.argmax(np.where(ok, scores, -np.inf)))
+                    if whole_scene
+                    else int(np.argmin(np.where(ok, d, np.inf)))
+                )
+                self._recapture(stamp_ns, cands[i], by_id)
+                return
+            # a newcomer that falls short of the threshold, but not by much, and stands out from every other
+            # candidate for `relaxed_after_s` (the target seen from a side it never showed: front, not back)
+            fresh = ~other & (scores > cfg.reid_threshold - cfg.reid_relax)
+            if not whole_scene:
+                fresh &= d <= radius
+            if not fresh.any():
+                self._relaxed = None
+                return
+            i = int(np.argmax(np.where(fresh, scores, -np.inf)))
+            rest = np.delete(scores, i)
+            clear = len(rest) == 0 or scores[i] - rest.max() >= cfg.reid_relax
+            tid = cands[i][0].track_id
+            if not clear:
+                self._relaxed = None
+            elif self._relaxed is None or self._relaxed[0] != tid:
+                self._relaxed = (tid, stamp_ns)
+            elif (stamp_ns - self._relaxed[1]) * 1e-9 >= cfg.relaxed_after_s:
+                self._recapture(stamp_ns, cands[i], by_id)
+        elif not whole_scene or self.reid is None:
+            inside = (d <= radius) & ~other
+            if inside.any():
+                self._recapture(stamp_ns, cands[int(np.argmin(np.where(inside, d, np.inf)))], by_id)
+
+    def _recapture(self, stamp_ns: int, rt, by_id: dict) -> None:
+        r, t = rt
+        self.track_id = r.track_id
+        self.status = TargetStatus.REACQUIRED
+        self.reacquired_ns = stamp_ns
+        self.lost_since_ns = None
+        self._relaxed = None
+        self.recaptures += 1
+        self.smoother.reset(t.position_m[:2])
+        self._update(stamp_ns, rt, by_id, smooth=False)
+
+    def _update(self, stamp_ns: int, rt, by_id: dict, smooth: bool = True) -> None:
+        r, t = rt
+        if smooth:
+            self.smoother.update(t.position_m[:2])
+        self.z_m = t.position_m[2]
+        # bookkeeping of who is not the target, and the re-identifier's samples while tracking is confident
+        others = [(o, ot) for o, ot in by_id.values() if o.track_id != r.track_id and o.state == TrackState.CONFIRMED]
+        for o, _ in others:
+            self.others.add(o.track_id)
+        if self.reid is None or self.status != TargetStatus.TRACKING or r.detection is None or r.weak:
+            return
+        near = [np.linalg.norm(ot.position_m[:2] - t.position_m[:2]) for _, ot in others]
+        if near and min(near) < self.cfg.confident_separation_m:
+            return  # someone close by: the clusters might be mixed up
+        self.reid.observe(
+            stamp_ns, r.detection, [(o.track_id, o.detection) for o, _ in others if o.detection is not None]
+        )
+
+    def _state(self, T_ws: np.ndarray) -> TargetState:
+        if self.status == TargetStatus.NONE:
+            return TargetState()
+        pw = np.array([*self.smoother.position, self.z_m])
+        ps = (np.linalg.inv(T_ws) @ np.r_[pw, 1.0])[:3]
+        return TargetState(self.status, self.target_id, ps, pw)

@@ -1,0 +1,175 @@
+"""Multi-person tracking in the world frame (paper §III-B): a filter per person (UKF, or particle filter), one
+global-nearest-neighbour assignment per frame over gated Mahalanobis costs, and the track lifecycle
+tentative -> confirmed -> lost -> removed, with ids from the tracker's own counter.
+
+A confirmed track that no person detection matched may take a weaker cluster (person probability above
+`weak_score`) inside its gate: a person the classifier doubts for a frame, or one standing still against a
+wall, keeps their track; such updates never confirm a track.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lopf.tracking.association import assign, mahalanobis2
+from lopf.types import Detection, Track, TrackState
+
+
+@dataclass
+class TrackRecord:
+    track_id: int
+    state: TrackState
+    born_ns: int
+    last_hit_ns: int  # last update by a person detection
+    last_update_ns: int  # last update by any cluster
+    hits: int = 1
+    z_m: float = 0.0  # height of the centroid in the world frame
+    detection: Detection | None = None  # this frame's detection (sensor frame), None when not updated
+    detection_world: np.ndarray | None = None
+    weak: bool = False  # this frame's update came from a weak cluster
+    coexisted: set[int] = field(default_factory=set)  # not used by the tracker (the target's bookkeeping)
+
+
+@dataclass
+class Observation:
+    """A cluster for the tracker: its position in the world frame and the detection it came from."""
+
+    xy: np.ndarray
+    z: float
+    detection: Detection
+    appearance: np.ndarray | None = None
+
+
+def appearance_vector(d: Detection) -> np.ndarray | None:
+    """The particle filter's appearance of a detection: its intensity bands and its f3 shape histogram."""
+    if d.intensity_hist is None or d.features is None:
+        return None
+    return np.concatenate([d.intensity_hist, d.features[2 : 2 + 98]])
+
+
+class Tracker:
+    def __init__(self, cfg):
+        from lopf.tracking.pf import ParticleBank
+        from lopf.tracking.ukf import UkfBank, make_model
+
+        self.cfg = cfg
+        if cfg.filter == "ukf":
+            self.bank = UkfBank(
+                make_model(cfg.motion, cfg.accel_noise_mps2, cfg.turn_noise_radps2), cfg.measurement_noise_m, 0.15
+            )
+        else:
+            self.bank = ParticleBank(
+                cfg.particles, cfg.accel_noise_mps2, cfg.measurement_noise_m, 0.15, cfg.appearance_sigma
+            )
+        self.tracks: list[TrackRecord] = []
+        self.next_id = 1
+        self.last_ns: int | None = None
+        self.dropped_births = 0  # detections not given a track because max_tracks was reached
+
+    def reset(self) -> None:
+        self.__init__(self.cfg)
+
+    def step(self, stamp_ns: int, people: list[Observation], weak: list[Observation]) -> list[Track]:
+        """One frame: predict to its time, associate, update, manage the lifecycle. Returns the live tracks."""
+        cfg = self.cfg
+        dt = 0.0 if self.last_ns is None else (stamp_ns - self.last_ns) * 1e-9
+        self.last_ns = stamp_ns
+        for t in self.tracks:
+            t.detection, t.detection_world, t.weak = None, None, False
+        if dt > 0:
+            self.bank.predict(min(dt, cfg.max_predict_s))
+        # 1) person detections: one optimal assignment over the gated costs
+        matched = self._associate(people, [t.state != TrackState.REMOVED for t in self.tracks], cfg.gate_chi2, stamp_ns)
+        unmatched = [j for j in range(len(people)) if j not in matched.values()]
+        # 2) confirmed tracks left over may take a weak cluster inside a tighter gate
+        if weak and cfg.weak_score < 1:
+            eligible = [
+                t.state in (TrackState.CONFIRMED, TrackState.LOST) and i not in matched
+                for i, t in enumerate(self.tracks)
+            ]
+            self._associate(weak, eligible, cfg.weak_gate_chi2, stamp_ns, is_weak=True)
+        self.bank.end_frame()
+        # 3) births from the person detections no track took
+        for j in unmatched:
+            if len(self.tracks) >= cfg.max_tracks:
+                self.dropped_births += 1
+                continue
+            o = people[j]
+            self.bank.add(o.xy, o.appearance)
+            self.tracks.append(
+                TrackRecord(
+                    self.next_id,
+                    TrackState.TENTATIVE,
+                    stamp_ns,
+                    stamp_ns,
+                    stamp_ns,
+                    z_m=o.z,
+                    detection=o.detection,
+                    detection_world=np.array([*o.xy, o.z]),
+                )
+            )
+            self.next_id += 1
+        # 4) lifecycle
+        for t in self.tracks:
+            since_hit = (stamp_ns - t.last_hit_ns) * 1e-9
+            since_update = (stamp_ns - t.last_update_ns) * 1e-9
+            if t.state == TrackState.TENTATIVE:
+                if t.hits >= cfg.confirm_hits:
+                    t.state = TrackState.CONFIRMED
+                elif since_hit > cfg.tentative_timeout_s:
+                    t.state = TrackState.REMOVED
+            elif t.state == TrackState.CONFIRMED and since_update > cfg.lost_after_s:
+                t.state = TrackState.LOST
+            elif t.state == TrackState.LOST:
+                if since_update <= cfg.lost_after_s:
+                    t.state = TrackState.CONFIRMED
+                elif since_update > cfg.remove_after_s:
+                    t.state = TrackState.REMOVED
+        alive = np.array([t.state != TrackState.REMOVED for t in self.tracks], dtype=bool)
+        if len(alive) and not alive.all():
+            self.bank.keep(alive)
+            self.tracks = [t for t, a in zip(self.tracks, alive, strict=True) if a]
+        return self.output()
+
+    def _associate(
+        self, obs: list[Observation], eligible: list[bool], chi2: float, stamp_ns: int, is_weak=False
+    ) -> dict:
+        """Assign observations to eligible tracks and update those; returns {track row: observation index}."""
+        if not obs or not self.tracks or not any(eligible):
+            return {}
+        zp, S = self.bank.gating()
+        z = np.array([o.xy for o in obs])
+        cost = mahalanobis2(z, zp, S)
+        dist = np.linalg.norm(z[None] - zp[:, None], axis=2)
+        allowed = (cost < chi2) & (dist < self.cfg.max_gate_m) & np.asarray(eligible)[:, None]
+        apps = [o.appearance for o in obs]
+        app = np.array(apps) if all(a is not None for a in apps) else None
+        app_cost = self.bank.appearance_cost(app) if app is not None else None
+        total = cost if app_cost is None else cost + self.cfg.appearance_weight * app_cost
+        pairs = assign(total, allowed)
+        if not pairs:
+            return {}
+        rows = np.array([r for r, _ in pairs])
+        cols = np.array([c for _, c in pairs])
+        self.bank.update(rows, z[cols], None if app is None else app[cols], (z, app))
+        for r, c in pairs:
+            t, o = self.tracks[r], obs[c]
+            t.last_update_ns = stamp_ns
+            t.z_m = o.z
+            t.detection, t.detection_world, t.weak = o.detection, np.array([*o.xy, o.z]), is_weak
+            if not is_weak:
+                t.hits += 1
+                t.last_hit_ns = stamp_ns
+        return dict(pairs)
+
+    def output(self) -> list[Track]:
+        pos, vel, cov = self.bank.position(), self.bank.velocity(), self.bank.covariance()
+        return [
+            Track(t.track_id, t.state, np.array([*pos[i], t.z_m]), vel[i].copy(), cov[i].copy())
+            for i, t in enumerate(self.tracks)
+        ]
+
+    def record(self, track_id: int) -> TrackRecord | None:
+        return next((t for t in self.tracks if t.track_id == track_id), None)

@@ -1,0 +1,342 @@
+"""Tracking: the batched UKF against filterpy's, global-nearest-neighbour association, the track lifecycle,
+the particle filter, the target's selection and recapture, the re-identifier, odometry and the metrics."""
+
+import json
+
+import numpy as np
+import pytest
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from test_cli import read_csv
+
+from conftest import run_lopf
+from lopf.config import load_config
+from lopf.errors import ConfigError
+from lopf.eval.tracking import TrackingMetrics
+from lopf.io.labels import LabelBox, LabelFrame, label_frame
+from lopf.odometry import Odometry, read_poses
+from lopf.pipeline import Follower
+from lopf.sim.simulator import Simulation
+from lopf.sim.suite import make_scenario
+from lopf.tracking.association import assign, mahalanobis2
+from lopf.tracking.pf import ParticleBank, hellinger
+from lopf.tracking.reid import N_CUES, N_SHAPE, Reidentifier, fit_model
+from lopf.tracking.tracker import Observation, Tracker
+from lopf.tracking.ukf import BatchUKF, ConstantVelocity, CoordinatedTurn
+from lopf.types import Detection, FrameResult, TargetState, TargetStatus, Track, TrackState
+
+
+@pytest.mark.parametrize("model", [ConstantVelocity(1.2), CoordinatedTurn(1.0, 0.8)], ids=["cv", "ct"])
+def test_batch_ukf_equals_filterpy(model):
+    """The batched UKF is filterpy's UnscentedKalmanFilter with Merwe sigma points, to rounding."""
+    rng = np.random.default_rng(0)
+    b = BatchUKF(model, 0.1)
+    kw = {}
+    if model.angle is not None:
+
+        def x_mean(s, w):
+            m = w @ s
+            m[3] = np.arctan2(w @ np.sin(s[:, 3]), w @ np.cos(s[:, 3]))
+            return m
+
+        def residual_x(a, c):
+            d = a - c
+            d[3] = (d[3] + np.pi) % (2 * np.pi) - np.pi
+            return d
+
+        kw = dict(x_mean_fn=x_mean, residual_x=residual_x)
+    ref = UnscentedKalmanFilter(
+        model.n,
+        2,
+        0.1,
+        lambda x: x[:2],
+        lambda x, dt: model.f(x[None], dt)[0],
+        MerweScaledSigmaPoints(model.n, alpha=1.0, beta=2.0, kappa=0.0),
+        **kw,
+    )
+    x0, P0 = model.initial(np.array([1.0, 2.0]), 0.04)
+    if model.n == 5:
+        x0[2], x0[3] = 1.0, 0.3
+    ref.x, ref.P, ref.R = x0.copy(), P0.copy(), b.R.copy()
+    x, P = x0[None].copy(), P0[None].copy()
+    for k in range(50):
+        dt = 0.1 if k % 7 else 0.25
+        ref.Q = model.Q(dt)
+        ref.predict(dt=dt)
+        xm, Pm, sf = b.predict(x, P, dt)
+        z = np.array([1 + 0.1 * k, 2 + 0.05 * k]) + rng.normal(0, 0.05, 2)
+        ref.update(z)
+        x, P = b.update(xm, Pm, sf, z[None])
+    np.testing.assert_allclose(x[0], ref.x, atol=1e-9)
+    np.testing.assert_allclose(P[0], ref.P, atol=1e-9)
+
+
+def test_assignment_is_optimal_not_greedy():
+    # greedy would give row 0 its cheapest column 0 (cost 1), leaving row 1 with 10: total 11; optimal is 2 + 2
+    cost = np.array([[1.0, 2.0], [2.0, 10.0]])
+    assert sorted(assign(cost, np.ones_like(cost, bool))) == [(0, 1), (1, 0)]
+    # a forbidden pair is never returned, even where it is the only one left
+    allowed = np.array([[True, False], [True, False]])
+    assert assign(cost, allowed) == [(1, 0)] or assign(cost, allowed) == [(0, 0)]
+    assert len(assign(cost, allowed)) == 1
+    d2 = mahalanobis2(np.array([[1.0, 0.0]]), np.zeros((1, 2)), np.eye(2)[None] * 0.25)
+    assert d2.shape == (1, 1) and d2[0, 0] == pytest.approx(4.0)
+
+
+def det(x: float, y: float, z: float = 0.9) -> Detection:
+    return Detection(np.array([x, y, z]), np.array([0.4, 0.5, 1.7]), 0.0, 0.95, 200)
+
+
+def obs(x: float, y: float) -> Observation:
+    return Observation(np.array([x, y]), 0.9, det(x, y))
+
+
+def tracking_cfg(**over):
+    return load_config(None, {"tracking": over}).tracking
+
+
+@pytest.mark.parametrize("kind", ["ukf", "pf"])
+def test_lifecycle_and_people_standing_still(kind: str):
+    """Tentative -> confirmed after confirm_hits; two people crossing keep their ids; a person standing still for
+    10 s keeps the same track; a person gone is lost, then removed."""
+    tr = Tracker(tracking_cfg(filter=kind))
+    ns = lambda k: int(k * 1e8)  # 10 Hz  # noqa: E731
+    states = []
+    for k in range(30):  # A walks +x at 1 m/s, B walks -x: they cross at k = 15, 1 m apart in y
+        out = tr.step(ns(k), [obs(1.5 + 0.1 * k, 0.5), obs(4.5 - 0.1 * k, -0.5)], [])
+        states.append(sorted(t.state.value for t in out))
+    assert states[0] == ["tentative", "tentative"] and states[3] == ["confirmed", "confirmed"]
+    ids = {t.track_id: t.position_m[0] for t in out}
+    assert len(ids) == 2
+    a = min(ids, key=lambda i: -ids[i])  # A is now the one at larger x
+    assert a == 1, "the people's ids swapped when they crossed"
+    for k in range(30, 130):  # A stands still for 10 s, B leaves
+        out = tr.step(ns(k), [obs(4.4, 0.5)], [])
+    live = {t.track_id: t for t in out}
+    assert live[1].state == TrackState.CONFIRMED and np.linalg.norm(live[1].velocity_mps) < 0.1
+    assert 2 not in live, "a person gone for 10 s is removed"
+    for k in range(130, 137):
+        out = tr.step(ns(k), [], [])
+    assert out[0].state == TrackState.LOST
+
+
+def test_a_frame_with_50_detections_and_a_gap():
+    tr = Tracker(tracking_cfg(max_tracks=20))
+    many = [obs(x, y) for x in range(1, 11) for y in range(-2, 3)]  # 50 people 1 m apart
+    out = tr.step(0, many, [])
+    assert len(out) == 20 and tr.dropped_births == 30
+    out = tr.step(int(5e9), many, [])  # 5 s later: prediction capped, nothing breaks
+    assert len(out) == 20 and all(np.isfinite(t.position_m).all() for t in out)
+
+
+def test_particle_filter_follows_a_walker_and_weighs_appearance():
+    h = np.array([0.5, 0.5, 0, 0])
+    assert hellinger(h, np.array([0, 0, 0.5, 0.5])) == pytest.approx(1.0)
+    rng = np.random.default_rng(1)
+    bank = ParticleBank(300, 1.5, 0.1, 0.15, 0.25, seed=1)
+    assert hellinger(h, h) == pytest.approx(0.0)
+    bank.add(np.array([0.0, 0.0]))
+    err = []
+    for k in range(1, 40):
+        bank.predict(0.1)
+        truth = np.array([0.12 * k, 0.05 * k])
+        bank.update(np.array([0]), (truth + rng.normal(0, 0.05, 2))[None])
+        bank.end_frame()
+        err.append(np.linalg.norm(bank.position()[0] - truth))
+    assert np.mean(err[10:]) < 0.1
+    np.testing.assert_allclose(bank.velocity()[0], [1.2, 0.5], atol=0.35)
+
+
+def follower(**over) -> Follower:
+    return Follower.from_config(load_config(None, {"odometry": {"mode": "truth"}, **over}))
+
+
+def run_sim(name: str, seed: int, f: Follower, frames: int | None = None) -> TrackingMetrics:
+    sim = Simulation(make_scenario(name, seed=seed))
+    metrics = TrackingMetrics()
+    try:
+        for i in range(sim.spec.frames if frames is None else frames):
+            frame, record = sim.frame(i)
+            metrics.add(f.step(frame), label_frame(record))
+    finally:
+        f.close()
+    return metrics
+
+
+def test_crossing_keeps_the_target():
+    m = run_sim("crossing", 11, follower()).summary()
+    assert m["tt"] >= 0.95 and m["ids"] == 0 and m["swaps"] == 0
+    assert m["MOTA"] > 0.6 and m["IDF1"] > 0.6 and m["target_error_rms_m"] < 0.2
+
+
+def test_selection_by_position_and_by_id():
+    sim = Simulation(make_scenario("crossing", seed=11))
+    frame, record = sim.frame(0)
+    truth = label_frame(record)
+    other = next(b for b in truth.objects if b.is_person and not b.target)
+    f = follower(target={"select": "position", "at": [float(other.center_m[0]), float(other.center_m[1])]})
+    for i in range(6):
+        frame, _ = sim.frame(i)
+        r = f.step(frame)
+    f.close()
+    assert r.target.status == TargetStatus.TRACKING
+    assert np.linalg.norm(r.target.position_sensor_m[:2] - label_frame(sim.frame(5)[1]).objects[0].center_m[:2]) > 0
+    picked = r.target.position_sensor_m[:2]
+    now = {b.id: b.center_m[:2] for b in label_frame(sim.frame(5)[1]).objects if b.is_person}
+    assert min(now, key=lambda k: np.linalg.norm(now[k] - picked)) == other.id
+    f = follower(target={"select": "id", "id": 2})
+    for i in range(6):
+        r = f.step(sim.frame(i)[0])
+    f.close()
+    assert r.target.target_id == 2
+
+
+def test_recapture_after_leaving_keeps_the_target_id():
+    """The target leaves through a door for over 5 s and comes back: the re-identifier takes back the same
+    person under the same target id."""
+    f = follower()
+    m = run_sim("leave-reenter", 12, f).summary()
+    assert m["returns"] >= 1 and m["returns_recaptured"] == m["returns"]
+    assert m["recaptures_wrong"] == 0 and m["ids"] == 0 and m["swaps"] == 0
+    assert f.reid.trainings >= 1
+
+
+def test_reid_without_other_people_and_in_the_background():
+    """With only the target's samples and the shipped negatives, the SVM tells the target from another person;
+    training runs in a thread and its model is used only from activation_s on."""
+    rng = np.random.default_rng(0)
+    target = rng.normal(0, 1, (40, N_SHAPE + N_CUES))
+    target[:, N_SHAPE] += 1.8  # a tall person
+    cfg = load_config(None, {"reid": {"min_positive": 10, "activation_s": 0.5}}).reid
+    reid = Reidentifier(cfg)
+    assert len(reid.fixed) > 100 and reid.fixed.shape[1] == N_SHAPE + N_CUES
+    model = fit_model(target, reid.fixed, np.full(len(reid.fixed), 0.5), 10.0)
+    assert (model.decision(target) > 0).mean() > 0.9
+    assert (model.decision(reid.fixed) < 0).mean() > 0.9
+
+    def d_of(row):
+        return Detection(
+            np.array([2.0, 0, 0.9]), np.array([0.4, 0.5, 1.7]), 0, 0.9, 200, features=np.r_[0, 0, row[:N_SHAPE]]
+        )
+
+    for k in range(12):
+        reid.observe(int(k * 3e8), d_of(rng.normal(0, 1, N_SHAPE + N_CUES)), [])
+    reid.tick(int(3.6e9))
+    assert not reid.ready  # training started, not yet active
+    reid.tick(int(4.2e9))
+    assert reid.ready and reid.trainings == 1 and reid.train_ms[0] < 500
+    reid.close()
+
+
+def test_odometry_poses_files_and_failures(tmp_path):
+    tum = tmp_path / "poses.txt"
+    tum.write_text("# stamp x y z qx qy qz qw\n0.0 0 0 0 0 0 0 1\n0.1 1 2 0 0 0 0.7071068 0.7071068\n")
+    stamps, T = read_poses(tum)
+    assert stamps.tolist() == [0.0, 0.1] and T[1, :2, 3].tolist() == [1.0, 2.0]
+    np.testing.assert_allclose(T[1, :3, :3], [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-6)
+    kitti = tmp_path / "kitti.txt"
+    kitti.write_text("1 0 0 5 0 1 0 0 0 0 1 0\n")
+    assert read_poses(kitti)[1][0, 0, 3] == 5.0
+    (tmp_path / "bad.txt").write_text("1 2 3\n")
+    with pytest.raises(ConfigError, match="bad.txt"):
+        read_poses(tmp_path / "bad.txt")
+    # KISS-ICP follows the simulated robot; a frame of three points fails, is extrapolated and counted
+    sim = Simulation(make_scenario("standing", seed=4))
+    odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp"}}).odometry)
+    first, err = None, []
+    for i in range(25):
+        frame, _ = sim.frame(i)
+        truth, frame.T_world_sensor = frame.T_world_sensor, None
+        if i == 15:
+            frame.points = frame.points[:3]
+        pose = odo.pose(frame)
+        first = truth if first is None else first
+        if i != 15:
+            rel = np.linalg.inv(first) @ truth
+            err.append(np.linalg.norm(pose[:2, 3] - rel[:2, 3]))
+    assert odo.failures == 1
+    assert max(err) < 0.35 and np.median(err) < 0.2, np.round(err, 2)
+
+
+def result(stamp: int, status: TargetStatus, tid, pos, tracks=()) -> FrameResult:
+    r = FrameResult(frame_index=stamp, stamp_ns=int(stamp * 1e8), n_points=0, timings_ms={})
+    p = None if pos is None else np.array([*pos, 0.9])
+    r.target = TargetState(status, tid, p, p)
+    r.tracks = [Track(i, TrackState.CONFIRMED, np.array([*xy, 0.9]), np.zeros(2), np.eye(2)) for i, xy in tracks]
+    return r
+
+
+def truth(stamp: int, people) -> LabelFrame:
+    boxes = [
+        LabelBox(np.array([*xy, 0.9]), np.array([0.5, 0.5, 1.7]), 0.0, "person", id=pid, num_points=50, target=pid == 1)
+        for pid, xy in people
+    ]
+    return LabelFrame(frame=stamp, objects=boxes, sensor_pose=np.eye(4))
+
+
+def test_tracking_metrics_count_id_changes_swaps_and_recaptures():
+    m = TrackingMetrics()
+    A, B = (2.0, 0.0), (2.0, 2.0)
+    for k in range(10):
+        m.add(result(k, TargetStatus.TRACKING, 7, A, [(7, A), (8, B)]), truth(k, [(1, A), (2, B)]))
+    m.add(result(10, TargetStatus.LOST, 7, None, [(8, B)]), truth(10, [(1, A), (2, B)]))
+    m.add(result(11, TargetStatus.REACQUIRED, 7, B, [(8, B)]), truth(11, [(1, A), (2, B)]))  # wrong person
+    m.add(result(12, TargetStatus.TRACKING, 9, A, [(9, A), (8, B)]), truth(12, [(1, A), (2, B)]))  # new id
+    s = m.summary()
+    assert s["frames"] == 13 and s["tt"] == pytest.approx(11 / 13)
+    assert s["ids"] == 1 and s["swaps"] == 2 and s["recaptures"] == 1 and s["recaptures_wrong"] == 1
+    # 26 person-frames; two misses while the target is not a confirmed track, one id switch (7 -> 9)
+    assert s["MOTA"] == pytest.approx(1 - 3 / 26) and s["IDF1"] < 1
+    assert s["target_error_rms_m"] == pytest.approx(0.0)
+
+
+def test_frames_out_of_order_repeated_and_after_a_gap():
+    sim = Simulation(make_scenario("standing", seed=4))
+    frames = [sim.frame(i)[0] for i in range(8)]
+    f = follower()
+    for fr in frames[:5]:
+        f.step(fr)
+    before = f.tracker.output()
+    r = f.step(frames[2])  # out of order
+    assert [t.track_id for t in r.tracks] == [t.track_id for t in before]
+    f.step(frames[4])  # repeated
+    frames[5].stamp_ns += 3_000_000_000  # a 3 s gap
+    f.step(frames[5])
+    f.close()
+    assert dict(f.issues) == {"frames out of time order": 1, "repeated frames": 1, "gaps over 1 s": 1}
+
+
+def test_eval_writes_the_comparison_tables(tmp_path):
+    proc = run_lopf("eval", "truth-poses", "no-reid", "-s", "standing", "--seeds", "21", "-n", 25, "--out", tmp_path)
+    folder = next(tmp_path.iterdir())
+    text = (folder / "eval.md").read_text()
+    assert "## truth-poses" in text and "## no-reid" in text and "| standing |" in text
+    assert "configurations side by side" in text and text in proc.stdout
+    runs = json.loads((folder / "eval.json").read_text())["runs"]["truth-poses"]["standing"]
+    assert runs[0]["frames"] == 25 and 0 <= runs[0]["tt"] <= 1 and runs[0]["track_target_ms_p50"] > 0
+    bad = run_lopf("eval", "nonsense", "--out", tmp_path, check=False)
+    assert bad.returncode == 2 and "not a built-in configuration" in bad.stderr
+
+
+def test_run_writes_tracks_and_target_and_flags_labels_of_other_frames(tmp_path):
+    """lopf run with labels whose stamps belong to other frames: those are not scored, and the run says so."""
+    out = tmp_path / "sim"
+    run_lopf("simulate", "crossing", "--seed", 5, "--frames", 12, "--out", out)
+    lines = (out / "labels.jsonl").read_text().splitlines()
+    shifted = []
+    for k, line in enumerate(lines):
+        rec = json.loads(line)
+        if k >= 8:
+            rec["stamp_ns"] += 400_000_000
+        shifted.append(json.dumps(rec))
+    (out / "labels.jsonl").write_text("\n".join(shifted) + "\n")
+    proc = run_lopf("run", out, "--labels", out / "labels.jsonl", "--out", tmp_path / "res")
+    assert "labels of another stamp (not scored)" in proc.stdout
+    folder = next((tmp_path / "res").iterdir())
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["labels"]["frames_with_stamp_mismatch"] == 4 and metrics["labels"]["frames_labelled"] == 8
+    assert metrics["tracking"]["frames"] == 8 and metrics["detection"]["frames"] == 8
+    tracks = read_csv(folder / "tracks.csv")
+    target = read_csv(folder / "target.csv")
+    assert len(target) == 12 and {r["state"] for r in target} <= {"none", "tracking"}
+    assert target[-1]["state"] == "tracking" and target[-1]["target_id"] != ""
+    assert {r["track_id"] for r in tracks} >= {target[-1]["target_id"]}
