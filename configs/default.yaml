@@ -84,6 +84,7 @@ target:
   reid_other_margin: 1.0  # ... by this much more for a person seen beside the target while it was tracked
   reid_relax: 1.0  # a newcomer this far below the threshold, and this far above every other candidate ...
   relaxed_after_s: 0.5  # ... for this long, is taken back too
+  reid_reject: 2.0  # the target's own track coming back is refused this far below the threshold
   confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target
   smooth_accel_noise_mps2: 1.0  # smoothed trajectory: random acceleration
   smooth_measurement_noise_m: 0.08  # smoothed trajectory: position noise
@@ -99,6 +100,24 @@ reid:
   cue_weight: 2.0  # weight of the identity cues (height, width, clothes) against shape
   background: true  # train in a background thread
   activation_s: 0.5  # a model trained at sensor time t is used from t + this
+following:
+  distance_m: 1.5  # keep the target this far ahead ...
+  distance_deadband_m: 0.2  # ... give or take this (no forward command inside)
+  bearing_deadband_deg: 10.0  # no turn while the target is this close to ahead
+  max_forward_bearing_deg: 45.0  # no forward motion while the target is farther off
+  k_distance: 1.0  # forward speed per metre of distance error (1/s)
+  k_bearing: 2.0  # turn rate per radian of bearing (1/s)
+  max_speed_mps: 1.2  # speed limit
+  max_reverse_mps: 0.0  # backing away from a target that comes too close (0: never)
+  max_turn_radps: 1.2  # turn-rate limit
+  max_accel_mps2: 1.0  # acceleration limit
+  max_turn_accel_radps2: 3.0  # turn acceleration limit
+  stale_s: 0.3  # zero command when the newest data is older than this
+  corridor_length_m: 0.8  # safety stop: non-ground points this far ahead ...
+  corridor_width_m: 0.7  # ... in a corridor this wide ...
+  corridor_z_m: [-0.7, 0.9]  # ... between these heights in the sensor frame (m) ...
+  corridor_min_points: 5  # ... at least this many (noise is not an obstacle)
+  target_clearance_m: 0.5  # points this close to the target are the target
 viz:
   color_by: height  # point colours in rerun
   point_radius_m: 0.02  # point size in rerun

@@ -470,33 +470,106 @@ def eval_suite(
 
 @app.command()
 @user_errors
+def live(
+    bind: Annotated[str, typer.Option("--bind", help="Address to receive on.")] = "0.0.0.0",
+    port: Annotated[int, typer.Option("--port", min=1, max=65535, help="UDP port of the data packets.")] = 2368,
+    position_port: Annotated[
+        int, typer.Option("--position-port", min=0, max=65535, help="UDP port of position packets (0: none).")
+    ] = 8308,
+    sensor: Annotated[str | None, typer.Option("--sensor", help="Sensor model (source.sensor), e.g. vlp16.")] = None,
+    cmd_udp: Annotated[
+        str, typer.Option("--cmd-udp", help="Where each command goes, as one JSON datagram (HOST:PORT).")
+    ] = "127.0.0.1:9000",
+    out: Annotated[Path, typer.Option("--out", "-o", help="Folder under which the results folder is made.")] = Path(
+        "results"
+    ),
+    rrd: Annotated[Path | None, typer.Option("--rrd", help="Write a rerun recording to this file.")] = None,
+    duration: Annotated[float | None, typer.Option("--duration", min=0.1, help="Stop after this many seconds.")] = None,
+    config: ConfigOpt = None,
+    target_at: TargetAtOpt = None,
+    target_id: TargetIdOpt = None,
+    odometry: OdometryOpt = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No status line.")] = False,
+) -> None:
+    """Follow a person live from a Velodyne's UDP stream; send motion commands as JSON datagrams.
+
+    [dim]Example: lopf live --cmd-udp 127.0.0.1:9000 --rrd live.rrd --duration 60[/dim]
+    """
+    from lopf.config import load_config
+    from lopf.io.results import new_results_dir
+    from lopf.live import LiveOptions, LiveRun, parse_host_port
+    from lopf.sensors import get_sensor
+
+    over = _overrides(target_at, target_id, odometry)
+    if sensor is not None:
+        over.setdefault("source", {})["sensor"] = sensor
+    cfg = load_config(config, over)
+    sens = get_sensor(cfg.source.sensor, packets=True)
+    cmd = parse_host_port(cmd_udp, "--cmd-udp")
+    if rrd is not None and rrd.exists():
+        raise typer.BadParameter(f"{rrd} exists already; lopf never overwrites", param_hint="--rrd")
+    opts = LiveOptions(bind, port, position_port or None, cmd, duration, status=not quiet)
+    folder = new_results_dir(out, "live")
+    typer.echo(f"receiving {sens.name} packets on {bind}:{port}; commands to {cmd[0]}:{cmd[1]}; Ctrl-C ends", err=True)
+    summary = LiveRun(cfg, sens, opts, folder, rrd).run()
+    lv = summary["live"]
+    for name, value in [
+        ("rotations processed", f"{lv['processed_rotations']} of {lv['rotations']}"),
+        ("dropped rotations", str(lv["dropped_rotations"])),
+        ("lost packets", str(lv["lost_packets"])),
+        ("ignored datagrams", str(sum(lv["ignored_datagrams"].values()))),
+        ("latency p50 / p95 (ms)", _p50_p95_text(lv["latency_ms_p50"], lv["latency_ms_p95"])),
+        ("commands sent", str(lv["commands_sent"])),
+        *[(f"issue: {k}", str(v)) for k, v in summary["issues"].items()],
+    ]:
+        typer.echo(f"{name:>28}: {value}")
+    typer.echo(f"{'results':>28}: {folder}")
+
+
+def _p50_p95_text(p50: float | None, p95: float | None) -> str:
+    return "n/a" if p50 is None else f"{p50:.1f} / {p95:.1f}"
+
+
+@app.command()
+@user_errors
+def replay(
+    source: Annotated[str, typer.Argument(help="A .pcap/.pcapng capture, or sim:NAME[:SEED].")],
+    to: Annotated[str, typer.Option("--to", help="Where the data packets go (HOST:PORT).")] = "127.0.0.1:2368",
+    rate: Annotated[float, typer.Option("--rate", min=0.01, help="Speed of the replay (2: twice as fast).")] = 1.0,
+    loop: Annotated[bool, typer.Option("--loop", help="Start again at the end, until Ctrl-C.")] = False,
+) -> None:
+    """Send a capture's data and position packets over UDP with their original timing.
+
+    [dim]Example: lopf replay capture.pcap --to 127.0.0.1:2368 --rate 2[/dim]
+    """
+    from lopf.replay import replay_source
+
+    stats = replay_source(source, to=to, rate=rate, loop=loop)
+    typer.echo(f"sent {stats.data} data and {stats.position} position packets ({stats.passes} pass(es))")
+
+
+@app.command()
+@user_errors
 def demo(
     out: Annotated[
         Path, typer.Option("--out", "-o", help="Folder under which the demo's results folder is made.")
     ] = Path("results"),
-    seconds: Annotated[float, typer.Option("--seconds", min=1.0, max=600.0, help="Length of the scene.")] = 10.0,
+    seconds: Annotated[float, typer.Option("--seconds", min=1.0, max=600.0, help="Length of the scene.")] = 40.0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the scene.")] = 0,
 ) -> None:
-    """Run lopf end to end on a built-in simulated scene: a VLP-16 on a robot trailing one of three people
-    among the furniture of a room.
-
-    The scene is recorded as a real sensor's packet capture (with its labels), read back, run, and written to a
-    results folder with a rerun recording.
+    """Run lopf end to end in the closed loop: a simulated robot with a VLP-16, driven by lopf's commands,
+    follows one of three people through a furnished room.
     """
-    from lopf.config import load_config
-    from lopf.driver import OfflineRun
-    from lopf.io import open_source
-    from lopf.io.labels import read_labels
+    from lopf.following.demo import run_demo, table
     from lopf.io.results import new_results_dir
-    from lopf.sim.record import record
-    from lopf.sim.suite import make_scenario
 
     folder = new_results_dir(out, "demo")
-    spec = make_scenario("cluttered-3", seed=seed, frames=int(seconds * 10))
-    typer.echo(f"simulating {seconds:g} s of a VLP-16 trailing one of three people in a furnished room ...")
-    pcap = record(spec, folder / "input", "pcap")
-    cfg = load_config()
-    with open_source(pcap, config=cfg.source) as src:
-        gt = read_labels(folder / "input" / "labels.jsonl", [f"{i:06d}" for i in range(src.n_frames)], "lopf")
-        summary = OfflineRun(src, cfg, folder, rrd=folder / "run.rrd", labels=gt).run()
-    _print_summary(summary)
+    n = int(round(seconds * 10))
+    typer.echo(f"following one of three people for {seconds:g} s in a simulated furnished room (closed loop) ...")
+    with _progress(n, "frames") as bar:
+        task = bar.add_task("demo", total=n)
+        metrics = run_demo(folder, seconds, seed, progress=lambda k: bar.advance(task, k))
+    for name, value in table(metrics):
+        typer.echo(f"{name:>32}: {value}")
+    typer.echo(f"{'results':>32}: {folder}")
+    typer.echo(f"{'open the recording with':>32}: rerun {folder / 'run.rrd'}")

@@ -163,6 +163,9 @@ class TargetConfig(Strict):
         1.0, ge=0, description="a newcomer this far below the threshold, and this far above every other candidate ..."
     )
     relaxed_after_s: float = Field(0.5, ge=0, description="... for this long, is taken back too")
+    reid_reject: float = Field(
+        2.0, ge=0, description="the target's own track coming back is refused this far below the threshold"
+    )
     confident_separation_m: float = Field(
         1.0, gt=0, description="re-identifier samples only while nobody else is this close to the target"
     )
@@ -186,6 +189,28 @@ class ReidConfig(Strict):
     activation_s: float = Field(0.5, ge=0, description="a model trained at sensor time t is used from t + this")
 
 
+class FollowingConfig(Strict):
+    distance_m: float = Field(1.5, gt=0, description="keep the target this far ahead ...")
+    distance_deadband_m: float = Field(0.2, ge=0, description="... give or take this (no forward command inside)")
+    bearing_deadband_deg: float = Field(10.0, ge=0, description="no turn while the target is this close to ahead")
+    max_forward_bearing_deg: float = Field(45.0, gt=0, description="no forward motion while the target is farther off")
+    k_distance: float = Field(1.0, gt=0, description="forward speed per metre of distance error (1/s)")
+    k_bearing: float = Field(2.0, gt=0, description="turn rate per radian of bearing (1/s)")
+    max_speed_mps: float = Field(1.2, ge=0, description="speed limit")
+    max_reverse_mps: float = Field(0.0, ge=0, description="backing away from a target that comes too close (0: never)")
+    max_turn_radps: float = Field(1.2, ge=0, description="turn-rate limit")
+    max_accel_mps2: float = Field(1.0, gt=0, description="acceleration limit")
+    max_turn_accel_radps2: float = Field(3.0, gt=0, description="turn acceleration limit")
+    stale_s: float = Field(0.3, gt=0, description="zero command when the newest data is older than this")
+    corridor_length_m: float = Field(0.8, ge=0, description="safety stop: non-ground points this far ahead ...")
+    corridor_width_m: float = Field(0.7, gt=0, description="... in a corridor this wide ...")
+    corridor_z_m: tuple[float, float] = Field(
+        (-0.7, 0.9), description="... between these heights in the sensor frame (m) ..."
+    )
+    corridor_min_points: int = Field(5, ge=1, description="... at least this many (noise is not an obstacle)")
+    target_clearance_m: float = Field(0.5, ge=0, description="points this close to the target are the target")
+
+
 class VizConfig(Strict):
     color_by: Literal["height", "intensity", "ring"] = Field("height", description="point colours in rerun")
     point_radius_m: float = Field(0.02, gt=0, description="point size in rerun")
@@ -202,6 +227,7 @@ class LopfConfig(Strict):
     tracking: TrackingConfig = Field(default_factory=TrackingConfig)
     target: TargetConfig = Field(default_factory=TargetConfig)
     reid: ReidConfig = Field(default_factory=ReidConfig)
+    following: FollowingConfig = Field(default_factory=FollowingConfig)
     viz: VizConfig = Field(default_factory=VizConfig)
 
     @field_validator("odometry", mode="before")

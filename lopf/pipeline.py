@@ -11,6 +11,7 @@ import numpy as np
 
 from lopf.config import LopfConfig
 from lopf.detection.detector import Detector
+from lopf.following.controller import command, obstacle_in_corridor
 from lopf.odometry import Odometry
 from lopf.tracking.reid import Reidentifier
 from lopf.tracking.target import TargetManager
@@ -21,7 +22,8 @@ log = logging.getLogger(__name__)
 
 
 class Follower:
-    STAGES: list[str] = ["odometry", *Detector.STAGES, "tracking", "target"]  # timed stages (frames.csv columns)
+    # timed stages (frames.csv columns)
+    STAGES: list[str] = ["odometry", *Detector.STAGES, "tracking", "target", "control"]
 
     def __init__(
         self, detector: Detector, odometry: Odometry, tracker: Tracker, target: TargetManager, cfg: LopfConfig
@@ -30,6 +32,7 @@ class Follower:
         self.T_world_sensor = np.eye(4)
         self.last_ns: int | None = None
         self.issues: Counter = Counter()  # frames out of time order, repeated, after a long gap
+        self.command = None  # the last motion command
         self._last: FrameResult | None = None
 
     @classmethod
@@ -51,7 +54,8 @@ class Follower:
         if self.reid is not None:
             self.reid.close()
 
-    def step(self, frame: Frame) -> FrameResult:
+    def step(self, frame: Frame, now_ns: int | None = None) -> FrameResult:
+        """One frame. `now_ns`: when its command is made (live: the wall clock; default the end of the sweep)."""
         ms: dict[str, float] = {}
         t0 = time.perf_counter()
         in_order = self.last_ns is None or frame.stamp_ns > self.last_ns
@@ -77,9 +81,9 @@ class Follower:
             clusters=found.clusters,
             T_world_sensor=self.T_world_sensor,
         )
-        if not in_order:  # tracks and target as they were
+        if not in_order:  # tracks, target and command as they were
             if self._last is not None:
-                result.tracks, result.target = self._last.tracks, self._last.target
+                result.tracks, result.target, result.command = self._last.tracks, self._last.target, self.command
             return result
         self.last_ns = frame.stamp_ns
         # tracks in the world frame
@@ -92,6 +96,16 @@ class Follower:
         result.target = self.target.step(frame.stamp_ns, self.tracker.tracks, result.tracks, self.T_world_sensor)
         result.reid_verdicts = list(self.target.verdicts)
         ms["target"] = (time.perf_counter() - t) * 1e3
+        # the motion command
+        t = time.perf_counter()
+        tg = result.target
+        blocked = obstacle_in_corridor(
+            frame.xyz, found.ground, self.cfg.following, None if tg.position_sensor_m is None else tg.position_sensor_m
+        )
+        now = frame.stamp_ns + 100_000_000 if now_ns is None else now_ns
+        self.command = command(tg, self.command, self.cfg.following, now, frame.stamp_ns, blocked)
+        result.command = self.command
+        ms["control"] = (time.perf_counter() - t) * 1e3
         self._last = result
         return result
 

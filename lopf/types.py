@@ -34,6 +34,7 @@ class CommandReason(StrEnum):
     TARGET_LOST = "target lost"
     STALE_DATA = "stale data"
     OBSTACLE = "obstacle"
+    STOPPED = "stopped"  # the end of a live run
 
 
 @dataclass(slots=True)
@@ -90,14 +91,29 @@ class TargetState:
     target_id: int | None = None
     position_sensor_m: np.ndarray | None = None  # (3,)
     position_world_m: np.ndarray | None = None  # (3,)
+    velocity_sensor_mps: np.ndarray | None = None  # (2,) the target's ground velocity, axes of the sensor frame
 
 
 @dataclass(slots=True)
 class Command:
+    """A motion command for the robot's base: forward speed and turn rate, with why."""
+
     stamp_ns: int
     v_mps: float
     w_radps: float
     reason: CommandReason
+    target_id: int | None = None
+    state: str = "none"  # the target's state when the command was made
+
+    def to_json(self) -> dict:
+        return {
+            "stamp_ns": int(self.stamp_ns),
+            "v_mps": round(float(self.v_mps), 4),
+            "w_radps": round(float(self.w_radps), 4),
+            "target_id": self.target_id,
+            "state": self.state,
+            "reason": self.reason.value,
+        }
 
 
 @dataclass(slots=True)

@@ -123,14 +123,16 @@ def test_run_with_labels_writes_metrics(tmp_path: Path):
 
 
 def test_demo_runs_end_to_end(tmp_path: Path):
-    proc = run_lopf("demo", "--seconds", 2, "--out", tmp_path)
+    """The closed-loop demo: a results folder with the recording, the scene, the per-frame files and the
+    following metrics, and the table printed."""
+    proc = run_lopf("demo", "--seconds", 3, "--out", tmp_path)
     folder = next(tmp_path.iterdir())
-    assert (folder / "run.rrd").is_file() and (folder / "input" / "cluttered-3.pcap").is_file()
-    assert (folder / "input" / "scenario.yaml").is_file()
-    assert len(read_csv(folder / "frames.csv")) >= 20
-    assert "open it with: rerun" in proc.stdout
-    metrics = json.loads((folder / "metrics.json").read_text())["labels"]
-    assert metrics["persons"] >= 3 * 19 and metrics["person_points_median"] > 100
+    assert (folder / "run.rrd").stat().st_size > 10_000 and (folder / "scenario.yaml").is_file()
+    assert len(read_csv(folder / "frames.csv")) == 30 and len(read_csv(folder / "commands.csv")) == 30
+    assert "open the recording with: rerun" in proc.stdout and "following error mean / RMS" in proc.stdout
+    metrics = json.loads((folder / "metrics.json").read_text())
+    assert metrics["following"]["frames"] == 30 and metrics["tracking"]["frames"] == 30
+    assert metrics["following"]["min_distance_target_m"] > 0.5 and metrics["speed"]["fps"] > 0
 
 
 @pytest.mark.parametrize(

@@ -13,7 +13,9 @@ re-identifier has no model yet. A newcomer the re-identifier scores a little bel
 (`reid_relax`) is taken when it stands out from every other candidate for `relaxed_after_s`: people who
 come back show the side they never showed while followed. Past the gate's largest size, the whole scene is
 searched with the re-identifier alone. Tracks that were seen beside the target while it was tracked are other
-people and never taken. A recapture keeps the target's id: `target_id` is the id of the first track followed.
+people and taken only on a clear verdict; the target's own track, coming back, is taken unless the
+re-identifier rejects it (`reid_reject`; a track can swap onto someone who passed close by). A recapture keeps
+the target's id: `target_id` is the id of the first track followed.
 """
 
 from __future__ import annotations
@@ -157,13 +159,29 @@ class TargetManager:
             self.lost_since_ns = stamp_ns
             if mine is not None and mine[0].state == TrackState.CONFIRMED:
                 self.others.add(self.track_id)  # the track went elsewhere: whoever it follows now is not the target
+            # a track right beside the target when it was lost may have swapped with it: not surely someone else
+            for r, t in by_id.values():
+                near = np.linalg.norm(t.position_m[:2] - centre) < cfg.confident_separation_m
+                if r.track_id != self.track_id and near:
+                    self.others.discard(r.track_id)
             return
-        # lost: the own track may come back by itself, inside the gate
+        # lost: the own track may come back by itself, inside the gate (unless it left for someone else)
         radius = self._gate_radius(stamp_ns)
-        if mine is not None and mine[0].state == TrackState.CONFIRMED and mine[0].detection is not None:
+        if (
+            mine is not None
+            and self.track_id not in self.others
+            and mine[0].state == TrackState.CONFIRMED
+            and mine[0].detection is not None
+        ):
             if np.linalg.norm(mine[1].position_m[:2] - centre) <= radius:
-                self._recapture(stamp_ns, mine, by_id)
-                return
+                # a track may swap onto a person who passed close by: the re-identifier, when it has a model,
+                # must not reject the one it comes back with
+                score = self.reid.scores([mine[0].detection])[0] if self.reid is not None and self.reid.ready else None
+                if score is None or score > cfg.reid_threshold - cfg.reid_reject:
+                    self._recapture(stamp_ns, mine, by_id)
+                    return
+                self.verdicts = [(self.track_id, float(score))]
+                self.others.add(self.track_id)
         cands = [(r, t) for r, t in by_id.values() if r.state == TrackState.CONFIRMED and r.detection is not None]
         if not cands:
             return
@@ -242,4 +260,5 @@ class TargetManager:
             return TargetState()
         pw = np.array([*self.smoother.position, self.z_m])
         ps = (np.linalg.inv(T_ws) @ np.r_[pw, 1.0])[:3]
-        return TargetState(self.status, self.target_id, ps, pw)
+        vs = (T_ws[:3, :3].T @ np.r_[self.smoother.velocity, 0.0])[:2]
+        return TargetState(self.status, self.target_id, ps, pw, vs)

@@ -1,0 +1,1 @@
+"""Following: motion commands from the target state, and the closed loop in the simulator."""

@@ -1,0 +1,90 @@
+"""The following controller: a pure function of the target state, the previous command and the limits.
+
+The target is kept `distance_m` ahead (dead band ±`distance_deadband_m`, while the target stands) at bearing 0
+(dead band ±`bearing_deadband_deg`): forward speed proportional to the distance error plus the target's own
+speed away from the robot, turn rate proportional to the bearing, both limited in size and in change per
+second. No forward motion while the target is more than
+`max_forward_bearing_deg` off ahead (turn to it first). A zero command, at once, when the target is not being
+tracked, when the newest data is older than `stale_s`, and no forward motion while non-ground points that are
+not the target lie in the corridor ahead. Every command carries its reason.
+
+The robot's base is taken to be the sensor frame projected on the ground (x ahead, y left); a mount that turns
+the sensor is undone by the driver before the controller sees the target.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lopf.types import Command, CommandReason, TargetState, TargetStatus
+
+FOLLOWED = (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
+
+
+def obstacle_in_corridor(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy: np.ndarray | None = None) -> bool:
+    """Whether at least `corridor_min_points` non-ground points (sensor frame) lie in the corridor ahead: from
+    the sensor to `corridor_length_m` ahead, `corridor_width_m` wide, between the corridor's heights, and not
+    within `target_clearance_m` of the target."""
+    if cfg.corridor_length_m <= 0 or len(xyz) == 0:
+        return False
+    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    inside = (
+        (x > 0.05)
+        & (x < cfg.corridor_length_m)
+        & (np.abs(y) < cfg.corridor_width_m / 2)
+        & (z > cfg.corridor_z_m[0])
+        & (z < cfg.corridor_z_m[1])
+    )
+    if ground is not None:
+        inside &= ~ground
+    if target_xy is not None and inside.any():
+        inside[inside] = np.hypot(x[inside] - target_xy[0], y[inside] - target_xy[1]) > cfg.target_clearance_m
+    return int(inside.sum()) >= cfg.corridor_min_points
+
+
+def command(
+    target: TargetState,
+    prev: Command | None,
+    cfg,
+    now_ns: int,
+    data_ns: int,
+    obstacle: bool = False,
+) -> Command:
+    """The command at `now_ns` for a target state computed from data of `data_ns`."""
+    tid, state = target.target_id, target.status.value
+
+    def stop(reason: CommandReason) -> Command:
+        return Command(now_ns, 0.0, 0.0, reason, tid, state)
+
+    if (now_ns - data_ns) * 1e-9 > cfg.stale_s:
+        return stop(CommandReason.STALE_DATA)
+    if target.status not in FOLLOWED or target.position_sensor_m is None:
+        return stop(CommandReason.TARGET_LOST)
+    x, y = float(target.position_sensor_m[0]), float(target.position_sensor_m[1])
+    dist, bearing = float(np.hypot(x, y)), float(np.arctan2(y, x))
+    # wanted speed and turn rate
+    w = 0.0 if abs(bearing) <= np.radians(cfg.bearing_deadband_deg) else cfg.k_bearing * bearing
+    err = dist - cfg.distance_m
+    # the target's own speed away from the robot, fed forward: a walker is followed without a standing lag
+    vel = target.velocity_sensor_mps
+    away = 0.0 if vel is None or dist < 1e-6 else float(vel[0] * x + vel[1] * y) / dist
+    v = 0.0 if abs(err) <= cfg.distance_deadband_m and abs(away) < 0.2 else cfg.k_distance * err + max(away, 0.0)
+    if abs(bearing) > np.radians(cfg.max_forward_bearing_deg):
+        v = min(v, 0.0)
+    v = float(np.clip(v, -cfg.max_reverse_mps, cfg.max_speed_mps))
+    w = float(np.clip(w, -cfg.max_turn_radps, cfg.max_turn_radps))
+    reason = CommandReason.FOLLOWING
+    if obstacle and v > 0:
+        v, reason = 0.0, CommandReason.OBSTACLE
+    # acceleration limits from the previous command (the first starts from rest one frame before; a stop for an
+    # obstacle is not softened)
+    if prev is None:
+        prev = Command(now_ns - 100_000_000, 0.0, 0.0, CommandReason.HOLDING)
+    dt = float(np.clip((now_ns - prev.stamp_ns) * 1e-9, 0.0, 1.0))
+    if reason != CommandReason.OBSTACLE:
+        v = float(np.clip(v, prev.v_mps - cfg.max_accel_mps2 * dt, prev.v_mps + cfg.max_accel_mps2 * dt))
+    dw = cfg.max_turn_accel_radps2 * dt
+    w = float(np.clip(w, prev.w_radps - dw, prev.w_radps + dw))
+    if reason == CommandReason.FOLLOWING and abs(v) < 1e-6 and abs(w) < 1e-6:
+        reason = CommandReason.HOLDING
+    return Command(now_ns, v, w, reason, tid, state)

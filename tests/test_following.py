@@ -1,0 +1,108 @@
+"""Following: the controller as a pure function, the safety corridor, the unicycle and the closed loop."""
+
+import numpy as np
+import pytest
+
+from lopf.config import load_config
+from lopf.following.closed_loop import DrivenRobot, closed_loop_sim, run_closed_loop
+from lopf.following.controller import command, obstacle_in_corridor
+from lopf.pipeline import Follower
+from lopf.sim.suite import make_scenario
+from lopf.sim.world import Ground
+from lopf.types import Command, CommandReason, TargetState, TargetStatus
+
+CFG = load_config().following
+NS = 1_000_000_000
+
+
+def at(x, y, status=TargetStatus.TRACKING, v=(0.0, 0.0)) -> TargetState:
+    return TargetState(status, 1, np.array([x, y, 0.0]), np.array([x, y, 0.0]), np.array(v))
+
+
+def moving(prev: Command) -> Command:
+    return Command(prev.stamp_ns, 1.0, 0.0, CommandReason.FOLLOWING)
+
+
+def test_follows_holds_and_turns_first():
+    prev = Command(0, 0.0, 0.0, CommandReason.HOLDING)
+    far = command(at(3.0, 0.0), prev, CFG, NS // 10, NS // 10)
+    assert far.reason == CommandReason.FOLLOWING and far.v_mps == pytest.approx(CFG.max_accel_mps2 * 0.1)
+    assert far.w_radps == 0.0 and far.target_id == 1 and far.state == "tracking"
+    # in the dead bands: hold
+    near = command(at(1.6, 0.1), prev, CFG, NS // 10, NS // 10)
+    assert near.reason == CommandReason.HOLDING and near.v_mps == 0.0 and near.w_radps == 0.0
+    # far off to the left: turn left, no forward motion
+    side = command(at(1.0, 2.0), Command(0, 0.0, 0.0, CommandReason.HOLDING), CFG, 2 * NS, 2 * NS)
+    assert side.v_mps == 0.0 and side.w_radps == pytest.approx(CFG.max_turn_radps)
+    # a walker is followed at their speed: the feed-forward removes the standing lag
+    walk = command(at(1.5, 0.0, v=(1.0, 0.0)), Command(0, 1.0, 0.0, CommandReason.FOLLOWING), CFG, NS, NS)
+    assert walk.v_mps == pytest.approx(1.0)
+
+
+def test_limits_on_speed_turn_rate_and_acceleration():
+    c = Command(0, 0.0, 0.0, CommandReason.HOLDING)
+    speeds = []
+    for k in range(1, 40):
+        c = command(at(10.0, -0.5), c, CFG, k * NS // 10, k * NS // 10)
+        speeds.append(c.v_mps)
+    assert max(speeds) == pytest.approx(CFG.max_speed_mps)
+    assert np.all(np.diff(speeds) <= CFG.max_accel_mps2 * 0.1 + 1e-9)
+    assert abs(c.w_radps) <= CFG.max_turn_radps
+
+
+@pytest.mark.parametrize(
+    "target, now, reason",
+    [
+        (at(3.0, 0.0, TargetStatus.LOST), NS, CommandReason.TARGET_LOST),
+        (TargetState(), NS, CommandReason.TARGET_LOST),
+        (at(3.0, 0.0), NS + int(0.31 * NS), CommandReason.STALE_DATA),
+    ],
+)
+def test_zero_at_once_when_lost_or_stale(target, now, reason):
+    c = command(target, Command(NS - NS // 10, 1.0, 0.5, CommandReason.FOLLOWING), CFG, now, NS)
+    assert (c.v_mps, c.w_radps, c.reason) == (0.0, 0.0, reason)
+
+
+def test_obstacle_in_the_corridor_stops_forward_motion():
+    box = np.random.default_rng(0).uniform([0.3, -0.1, -0.3], [0.5, 0.1, 0.3], (30, 3))
+    assert obstacle_in_corridor(box, None, CFG)
+    assert not obstacle_in_corridor(box, np.ones(len(box), bool), CFG), "ground points are no obstacle"
+    assert not obstacle_in_corridor(box + [0, 1.0, 0], None, CFG), "beside the corridor"
+    assert not obstacle_in_corridor(box, None, CFG, target_xy=np.array([0.4, 0.0])), "the target itself"
+    assert not obstacle_in_corridor(box[:3], None, CFG), "a few noise points"
+    c = command(at(3.0, 0.0), Command(0, 1.0, 0.0, CommandReason.FOLLOWING), CFG, NS // 10, NS // 10, obstacle=True)
+    assert c.v_mps == 0.0 and c.reason == CommandReason.OBSTACLE
+    assert c.to_json() == {
+        "stamp_ns": NS // 10,
+        "v_mps": 0.0,
+        "w_radps": 0.0,
+        "target_id": 1,
+        "state": "tracking",
+        "reason": "obstacle",
+    }
+
+
+def test_unicycle_follows_commands_within_its_limits():
+    robot = DrivenRobot(Ground(), (0.0, 0.0, 0.0))
+    robot.drive(Command(0, 1.0, 0.0, CommandReason.FOLLOWING), 0.0)
+    x, y, yaw = robot.xy_yaw(2.0)
+    # 1.5 m/s² to 1 m/s takes 2/3 s (1/3 m), then 4/3 s at 1 m/s
+    assert x == pytest.approx(1 / 3 + 4 / 3, abs=0.02) and abs(y) < 1e-9 and yaw == 0.0
+    robot.drive(Command(0, 0.0, 0.5, CommandReason.FOLLOWING), 2.0)
+    _, _, yaw = robot.xy_yaw(5.0)
+    assert yaw == pytest.approx(0.5 * 3.0 - 0.5**2 / (2 * 4.0), abs=0.01)  # 4 rad/s² to 0.5 rad/s
+
+
+def test_closed_loop_robot_follows_the_target():
+    """lopf drives the simulated robot: it keeps the person about distance_m ahead without touching anyone."""
+    sim = closed_loop_sim(make_scenario("standing", seed=31, frames=120))
+    start = np.array(sim.robot.xy_yaw(0.0)[:2])
+    follower = Follower.from_config(load_config(None, {"odometry": {"mode": "truth"}}))
+    try:
+        stats = run_closed_loop(sim, follower, 120).summary()
+    finally:
+        follower.close()
+    assert stats["commands"].get("following", 0) > 30
+    assert np.linalg.norm(np.array(sim.robot.xy_yaw(12.0)[:2]) - start) > 1.0, "the robot did not move"
+    assert stats["min_distance_target_m"] > 0.8
+    assert stats["following_error_rms_m"] < 0.5
