@@ -53,6 +53,8 @@ def time_authors(detector: Detector, frames) -> dict:
         xyz = frame.xyz.astype(np.float64)
         r = np.linalg.norm(xyz, axis=1)
         keep = np.flatnonzero(np.isfinite(r) & (r >= detector.min_range) & (r <= detector.max_range))
+        if len(keep) < 3:  # nothing to fit a plane to: open3d refuses, and nothing is timed
+            continue
         pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(xyz[keep]))
         t1 = time.perf_counter()
         _, inliers = pc.segment_plane(distance_threshold=0.12, ransac_n=3, num_iterations=10_000)

@@ -96,7 +96,7 @@ class Odometry:
             stamps = (t - t.min()) / span if span > 0 else np.zeros(len(xyz))
         else:
             stamps = np.zeros(len(xyz))
-        guess = self.last @ self.delta
+        guess = _rigid(self.last @ self.delta)
         try:
             if len(xyz) < self.cfg.min_points:
                 raise ValueError(f"{len(xyz)} points")
@@ -111,16 +111,28 @@ class Odometry:
                 log.warning("frame %d: odometry failed (%s); extrapolating the last motion", frame.index, err)
             pose = guess
             self._icp = self._restart(pose)
-        self.delta = np.linalg.inv(self.last) @ pose
+        self.delta = _rigid(np.linalg.inv(self.last) @ pose)
         self.last = pose
         return pose
 
     def _restart(self, pose: np.ndarray):
         """A fresh registration that continues from `pose` (its map starts empty)."""
         icp = self._make_icp()
-        icp.last_pose = pose.copy()
-        icp.last_delta = self.delta.copy()
+        icp.last_pose = _rigid(pose)
+        icp.last_delta = _rigid(self.delta)
         return icp
+
+
+def _rigid(T: np.ndarray) -> np.ndarray:
+    """T with its rotation made exactly orthonormal (KISS-ICP aborts the process on one that is not)."""
+    u, _, vt = np.linalg.svd(T[:3, :3])
+    R = u @ vt
+    if np.linalg.det(R) < 0:
+        u[:, -1] *= -1
+        R = u @ vt
+    out = np.eye(4)
+    out[:3, :3], out[:3, 3] = R, T[:3, 3]
+    return out
 
 
 def read_poses(path: Path) -> tuple[np.ndarray | None, np.ndarray]:

@@ -56,14 +56,21 @@ def markdown(iii: dict, iv: dict, n: int, epochs: int) -> str:
         "numpy inference, batches of 32, one core of this machine. Convergence epoch: the paper's, the first "
         "epoch with training accuracy ≥ 99.9% (— when not reached); best epoch: lowest validation loss.",
         "",
+        f"The held-out test of this subset has {next(iter(iii.values()))['n'] if iii else '?'} clusters: accuracies "
+        "within about ±1.5 points of each other are not told apart by it. The timings were taken while other "
+        "jobs shared the machine's two cores; `lopf bench` has the detector's timings on a quiet core.",
+        "",
         "## Table III: the size of f5",
         "",
         "| f5 grid | accuracy (ours) | accuracy (paper) | µs per cluster (ours) | µs (paper) | convergence "
         "epoch (ours) | (paper) | best epoch (ours) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for grid, r in iii.items():
-        pa, pt, pc = PAPER_III[grid]
+    for grid, (pa, pt, pc) in PAPER_III.items():
+        r = iii.get(grid)
+        if r is None:
+            lines.append(f"| {'×'.join(map(str, grid))} | not run yet | {pa:.4f} | | {pt} | | {pc} | |")
+            continue
         conv = r["convergence_epoch"] or "—"
         lines.append(
             f"| {'×'.join(map(str, grid))} | {r['accuracy']:.4f} | {pa:.4f} | {r['us_per_cluster']:.0f} | "
@@ -76,7 +83,11 @@ def markdown(iii: dict, iv: dict, n: int, epochs: int) -> str:
         "| features | accuracy (ours) | accuracy (paper) | precision | recall |",
         "|---|---|---|---|---|",
     ]
-    for name, r in iv.items():
+    for name, pa in PAPER_IV.items():
+        r = iv.get(name)
+        if r is None:
+            lines.append(f"| {name} | not run yet | {pa:.4f} | | |")
+            continue
         lines.append(
             f"| {name} | {r['accuracy']:.4f} | {PAPER_IV[name]:.4f} | {r['precision']:.4f} | {r['recall']:.4f} |"
         )
@@ -90,6 +101,7 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--out", type=Path, default=Path("training/ablation.md"))
     ap.add_argument("--fresh", action="store_true", help="ignore the results of an earlier, interrupted run")
+    ap.add_argument("--report-only", action="store_true", help="write the tables from the runs finished so far")
     args = ap.parse_args()
     cfg = load(args.config)
     data = subset_groups(ClusterSet.load(Path(cfg.dataset.out)), args.clusters, cfg.train.seed)
@@ -106,6 +118,14 @@ def main() -> None:
             store.write_text(json.dumps(done, indent=2) + "\n")
         return done[key]
 
+    if args.report_only:
+        iii = {g: done[k] for g in PAPER_III if (k := "iii:" + "×".join(map(str, g))) in done}
+        iv = {n: done[k] for n in ("f1-f4", "f5") if (k := "iv:" + n) in done}
+        if (8, 8, 4) in iii:
+            iv["f1-f5"] = iii[(8, 8, 4)]
+        args.out.write_text(markdown(iii, iv, len(data), args.epochs))
+        print(f"wrote {args.out} from {len(done)} finished runs")
+        return
     iii = {grid: cached("iii:" + "×".join(map(str, grid)), grid) for grid in PAPER_III}
     iv = {
         "f1-f4": cached("iv:f1-f4", (8, 8, 4), use_3d=False),
