@@ -84,7 +84,8 @@ target:
   reid_other_margin: 1.0  # ... by this much more for a person seen beside the target while it was tracked
   reid_relax: 1.0  # a newcomer this far below the threshold, and this far above every other candidate ...
   relaxed_after_s: 0.5  # ... for this long, is taken back too
-  reid_reject: 2.0  # the target's own track coming back is refused this far below the threshold
+  reid_reject: 2.0  # the target's own track coming back is refused this far below the threshold ...
+  reid_reject_frames: 5  # ... and, refused this many frames running, is someone else
   confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target
   smooth_accel_noise_mps2: 1.0  # smoothed trajectory: random acceleration
   smooth_measurement_noise_m: 0.08  # smoothed trajectory: position noise
@@ -97,7 +98,7 @@ reid:
   sample_every_s: 0.2  # one sample per this much time
   shipped_weight: 0.5  # weight of the shipped negatives against seen people
   C: 10.0  # SVM regularisation
-  cue_weight: 2.0  # weight of the identity cues (height, width, clothes) against shape
+  cue_weight: 8.0  # weight of the identity cues (height, width, clothes) against shape
   background: true  # train in a background thread
   activation_s: 0.5  # a model trained at sensor time t is used from t + this
 following:

@@ -164,8 +164,9 @@ class TargetConfig(Strict):
     )
     relaxed_after_s: float = Field(0.5, ge=0, description="... for this long, is taken back too")
     reid_reject: float = Field(
-        2.0, ge=0, description="the target's own track coming back is refused this far below the threshold"
+        2.0, ge=0, description="the target's own track coming back is refused this far below the threshold ..."
     )
+    reid_reject_frames: int = Field(5, ge=1, description="... and, refused this many frames running, is someone else")
     confident_separation_m: float = Field(
         1.0, gt=0, description="re-identifier samples only while nobody else is this close to the target"
     )
@@ -183,7 +184,7 @@ class ReidConfig(Strict):
     shipped_weight: float = Field(0.5, ge=0, description="weight of the shipped negatives against seen people")
     C: float = Field(10.0, gt=0, description="SVM regularisation")
     cue_weight: float = Field(
-        2.0, gt=0, description="weight of the identity cues (height, width, clothes) against shape"
+        8.0, gt=0, description="weight of the identity cues (height, width, clothes) against shape"
     )
     background: bool = Field(True, description="train in a background thread")
     activation_s: float = Field(0.5, ge=0, description="a model trained at sensor time t is used from t + this")

@@ -13,6 +13,8 @@ from __future__ import annotations
 import argparse
 import json
 import socket
+import subprocess
+import sys
 import tempfile
 import threading
 from pathlib import Path
@@ -20,7 +22,6 @@ from pathlib import Path
 from lopf.config import load_config
 from lopf.io.pcap import PcapSource, iter_udp
 from lopf.live import LiveOptions, LiveRun
-from lopf.replay import replay
 from lopf.sensors import get_sensor
 from lopf.sim.record import record
 from lopf.sim.suite import make_scenario
@@ -54,13 +55,20 @@ def one(path: Path, rate: float, odometry: str, work: Path) -> dict:
         t = threading.Thread(target=lambda: out.update(run.run()))
         t.start()
         run.ready.wait(120)
-        sent = replay(path, f"127.0.0.1:{port}", rate=rate)
+        # the replay in a process of its own, as a sensor is: it must not share the pipeline's interpreter
+        proc = subprocess.run(
+            [sys.executable, "-m", "lopf", "replay", str(path), "--to", f"127.0.0.1:{port}", "--rate", str(rate)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        sent = int(proc.stdout.split("sent ")[1].split()[0])
         t.join()
     live = out["live"]
     return {
         "stream": path.name,
         "rate": rate,
-        "sent": sent.data,
+        "sent": sent,
         "received": live["data_packets"],
         "in_capture": n_data,
         "missing": live["lost_packets"],
@@ -70,7 +78,6 @@ def one(path: Path, rate: float, odometry: str, work: Path) -> dict:
         "dropped": live["dropped_rotations"],
         "latency_ms_p50": live["latency_ms_p50"],
         "latency_ms_p95": live["latency_ms_p95"],
-        "replay_late_ms_max": sent.late_ms_max,
     }
 
 

@@ -340,3 +340,12 @@ def test_run_writes_tracks_and_target_and_flags_labels_of_other_frames(tmp_path)
     assert len(target) == 12 and {r["state"] for r in target} <= {"none", "tracking"}
     assert target[-1]["state"] == "tracking" and target[-1]["target_id"] != ""
     assert {r["track_id"] for r in tracks} >= {target[-1]["target_id"]}
+
+
+def test_ukf_survives_a_covariance_made_indefinite_by_rounding():
+    b = BatchUKF(CoordinatedTurn(1.0, 1.0), 0.1)
+    x = np.array([[0.0, 0.0, 1.0, 0.3, 0.1]])
+    P = np.eye(5)[None] * 1e-4
+    P[0, 3, 4] = P[0, 4, 3] = 2e-4  # not positive definite
+    s = b.sigmas(x, P)
+    assert s.shape == (1, 11, 5) and np.isfinite(s).all()

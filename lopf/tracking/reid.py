@@ -72,7 +72,7 @@ class ReidModel:
         return self.svm.decision_function((X - self.mean) / self.scale)
 
 
-def fit_model(pos: np.ndarray, neg: np.ndarray, weights: np.ndarray, C: float, cue_weight: float = 2.0) -> ReidModel:
+def fit_model(pos: np.ndarray, neg: np.ndarray, weights: np.ndarray, C: float, cue_weight: float = 8.0) -> ReidModel:
     from sklearn.svm import SVC
 
     X = np.vstack([pos, neg])

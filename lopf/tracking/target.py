@@ -14,7 +14,8 @@ re-identifier has no model yet. A newcomer the re-identifier scores a little bel
 come back show the side they never showed while followed. Past the gate's largest size, the whole scene is
 searched with the re-identifier alone. Tracks that were seen beside the target while it was tracked are other
 people and taken only on a clear verdict; the target's own track, coming back, is taken unless the
-re-identifier rejects it (`reid_reject`; a track can swap onto someone who passed close by). A recapture keeps
+re-identifier rejects it (`reid_reject`, `reid_reject_frames` frames running: a track can swap onto someone who
+passed close by). A recapture keeps
 the target's id: `target_id` is the id of the first track followed.
 """
 
@@ -83,6 +84,7 @@ class TargetManager:
         self.select_point_w: np.ndarray | None = None
         self.recaptures = 0
         self._relaxed: tuple[int, int] | None = None  # (track id, since) of a newcomer under the relaxed rule
+        self._refused = 0  # frames in a row the re-identifier refused the own track coming back
         self.verdicts: list[tuple[int, float]] = []  # this frame's re-identifier verdicts (track id, score)
 
     def step(
@@ -178,10 +180,14 @@ class TargetManager:
                 # must not reject the one it comes back with
                 score = self.reid.scores([mine[0].detection])[0] if self.reid is not None and self.reid.ready else None
                 if score is None or score > cfg.reid_threshold - cfg.reid_reject:
+                    self._refused = 0
                     self._recapture(stamp_ns, mine, by_id)
                     return
+                # not now; a partial view may score low: only a run of refusals makes it someone else
                 self.verdicts = [(self.track_id, float(score))]
-                self.others.add(self.track_id)
+                self._refused += 1
+                if self._refused >= cfg.reid_reject_frames:
+                    self.others.add(self.track_id)
         cands = [(r, t) for r, t in by_id.values() if r.state == TrackState.CONFIRMED and r.detection is not None]
         if not cands:
             return

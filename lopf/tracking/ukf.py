@@ -112,7 +112,10 @@ class BatchUKF:
     def sigmas(self, x: np.ndarray, P: np.ndarray) -> np.ndarray:
         """(T, 2n+1, n) sigma points: filterpy's (rows of the upper Cholesky factor of (lambda + n) P)."""
         n = self.model.n
-        L = np.linalg.cholesky((self.lam + n) * _sym(P))  # lower: its columns are the upper factor's rows
+        try:
+            L = np.linalg.cholesky((self.lam + n) * _sym(P))  # lower: its columns are the upper factor's rows
+        except np.linalg.LinAlgError:  # rounding made a covariance indefinite: the nearest positive one instead
+            L = np.linalg.cholesky((self.lam + n) * _positive(P))
         U = np.swapaxes(L, 1, 2)
         return np.concatenate([x[:, None], x[:, None] + U, x[:, None] - U], axis=1)
 
@@ -171,6 +174,12 @@ class BatchUKF:
 
 def _sym(P: np.ndarray) -> np.ndarray:
     return (P + np.swapaxes(P, -1, -2)) / 2
+
+
+def _positive(P: np.ndarray, floor: float = 1e-9) -> np.ndarray:
+    """P (..., n, n) with its eigenvalues raised to at least `floor`."""
+    w, V = np.linalg.eigh(_sym(P))
+    return np.einsum("...ij,...j,...kj->...ik", V, np.maximum(w, floor), V)
 
 
 def make_model(name: str, accel_noise: float, turn_noise: float = 1.0) -> MotionModel:
