@@ -142,6 +142,8 @@ class _Receiving:
         self._last_us: int | None = None
         self._last_ns = 0
         self._gaps: deque[int] = deque(maxlen=64)
+        self._n_gaps = 0
+        self._period: float | None = None
 
     def _handover(self) -> None:
         while True:
@@ -230,10 +232,11 @@ class _Receiving:
         if gap == 0 or gap > 1_000_000:  # a repeated stamp (dual return pairs) or a restart: no count
             return
         self._gaps.append(gap)
-        if len(self._gaps) >= 16:
-            period = statistics.median(self._gaps)
-            if gap > 1.5 * period:
-                self.stats["lost_packets"] += int(round(gap / period)) - 1
+        self._n_gaps += 1
+        if self._n_gaps % 16 == 0:  # the packet period, from the recent gaps (not at every packet)
+            self._period = statistics.median(self._gaps)
+        if self._period is not None and gap > 1.5 * self._period:
+            self.stats["lost_packets"] += int(round(gap / self._period)) - 1
 
     def _send(self, rot: Rotation) -> None:
         self.stats["rotations"] += 1

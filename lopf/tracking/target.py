@@ -180,7 +180,6 @@ class TargetManager:
                 # must not reject the one it comes back with
                 score = self.reid.scores([mine[0].detection])[0] if self.reid is not None and self.reid.ready else None
                 if score is None or score > cfg.reid_threshold - cfg.reid_reject:
-                    self._refused = 0
                     self._recapture(stamp_ns, mine, by_id)
                     return
                 # not now; a partial view may score low: only a run of refusals makes it someone else
@@ -239,6 +238,7 @@ class TargetManager:
         self.reacquired_ns = stamp_ns
         self.lost_since_ns = None
         self._relaxed = None
+        self._refused = 0
         self.recaptures += 1
         self.smoother.reset(t.position_m[:2])
         self._update(stamp_ns, rt, by_id, smooth=False)
