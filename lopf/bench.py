@@ -19,7 +19,10 @@ def _p(values) -> dict:
 
 
 def time_ours(detector: Detector, frames) -> dict:
-    """Per stage, the ground -> CNN total, and the CNN's µs per cluster."""
+    """Per stage, the ground -> CNN total, and the CNN's µs per cluster; the first frame, run once untimed
+    beforehand, warms the caches and the compiled loops."""
+    if frames:
+        detector.detect(frames[0].points)
     detector.reset()
     stages = {s: [] for s in Detector.STAGES}
     total, per_cluster, clusters, points = [], [], [], []
@@ -107,17 +110,17 @@ def bench(
     source = "given frames" if frames is not None else f"simulated cluttered-3, {n} frames"
     frames = frames if frames is not None else sim_frames("vlp16", n)
     log(f"timing lopf on {len(frames)} frames ({source})")
-    ours = time_ours(detector, frames[1:] if len(frames) > 1 else frames)  # the first frame warms caches
+    ours = time_ours(detector, frames)
     out = {"source": source, "ours": ours}
     if baseline:
         log("timing the authors' settings on the same frames")
-        authors = time_authors(detector, frames[1:] if len(frames) > 1 else frames)
+        authors = time_authors(detector, frames)
         out["authors"] = authors
         out["ratio_p50"] = authors["total"]["p50"] / ours["total"]["p50"] if ours["total"]["p50"] else None
     scaling = {}
     for sensor in sensors:
         log(f"timing lopf on simulated {sensor} frames")
-        r = time_ours(Detector.from_config(cfg, classifier=detector.classifier), sim_frames(sensor, 12)[1:])
+        r = time_ours(Detector.from_config(cfg, classifier=detector.classifier), sim_frames(sensor, 12))
         scaling[sensor] = {
             "points_per_frame": r["points_per_frame"],
             "total": r["total"],

@@ -7,13 +7,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lopf.detection import cluster_kernels as ck
+
 
 def euclidean_clusters(xyz: np.ndarray, nb, tolerance_m: float, tolerance_per_m: float = 0.0) -> np.ndarray:
     """(N,) cluster label of each point (-1: dropped): connected components of the neighbour pairs closer than
     max(tolerance_m, tolerance_per_m × range)."""
     if len(xyz) == 0:
         return np.zeros(0, dtype=np.int64)
-    tol = np.maximum(tolerance_m, tolerance_per_m * np.linalg.norm(xyz, axis=1))
+    tol = np.maximum(tolerance_m, tolerance_per_m * np.sqrt(np.einsum("ij,ij->i", xyz, xyz)))
     return nb.components(tol).astype(np.int64)
 
 
@@ -25,28 +27,8 @@ def dp_means(
     left with under 15% of those (a stray arm, a bag) are dropped; every point then goes to its nearest."""
     pts = xy if fit is None else xy[fit]
     pts = pts if len(pts) <= sample else pts[np.linspace(0, len(pts) - 1, sample).astype(np.int64)]
-    centres = pts.mean(axis=0, keepdims=True)
-    lam2 = lam * lam
-    for _ in range(iterations):
-        d2 = ((pts[:, None, :] - centres[None]) ** 2).sum(axis=2)
-        nearest = d2.min(axis=1)
-        grew = nearest.max() > lam2
-        if grew:
-            centres = np.vstack([centres, pts[int(np.argmax(nearest))]])
-            d2 = ((pts[:, None, :] - centres[None]) ** 2).sum(axis=2)
-        assign = d2.argmin(axis=1)
-        cnt = np.bincount(assign, minlength=len(centres))
-        used = cnt > 0
-        moved = np.stack([np.bincount(assign, pts[:, a], len(centres)) for a in (0, 1)], 1)[used] / cnt[used, None]
-        if not grew and len(moved) == len(centres) and np.abs(moved - centres).max() < 1e-3:
-            break
-        centres = moved
-    # a split must leave substantial parts: centres holding under 15% of the points go to their neighbours
-    assign = (((pts[:, None, :] - centres[None]) ** 2).sum(axis=2)).argmin(axis=1)
-    big = np.bincount(assign, minlength=len(centres)) >= 0.15 * len(pts)
-    if big.any():
-        centres = centres[big]
-    return (((xy[:, None, :] - centres[None]) ** 2).sum(axis=2)).argmin(axis=1)
+    xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
+    return ck.dp_means(xy, np.ascontiguousarray(pts[:, :2], dtype=np.float64), float(lam), int(iterations))
 
 
 @dataclass
@@ -58,44 +40,19 @@ class Boxes:
     yaw: np.ndarray
 
 
-def segment_min_max(values: np.ndarray, labels: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per label 0..k-1 (every one present), the min and max of each column of values (n, d)."""
-    order = np.argsort(labels, kind="stable")
-    starts = np.searchsorted(labels[order], np.arange(k))
-    v = values[order]
-    return np.minimum.reduceat(v, starts, axis=0), np.maximum.reduceat(v, starts, axis=0)
-
-
 def cluster_boxes(xyz: np.ndarray, labels: np.ndarray, k: int) -> Boxes:
     """Boxes yawed along each cluster's main horizontal direction (labels 0..k-1, all present)."""
-    if k == 0:
-        return Boxes(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
-    cnt = np.bincount(labels, minlength=k).astype(np.float64)
-    mean = np.stack([np.bincount(labels, xyz[:, a], k) for a in range(3)], 1) / cnt[:, None]
-    d = xyz[:, :2] - mean[labels, :2]
-    sxx = np.bincount(labels, d[:, 0] ** 2, k)
-    syy = np.bincount(labels, d[:, 1] ** 2, k)
-    sxy = np.bincount(labels, d[:, 0] * d[:, 1], k)
-    yaw = 0.5 * np.arctan2(2 * sxy, sxx - syy)
-    c, s = np.cos(yaw)[labels], np.sin(yaw)[labels]
-    local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], xyz[:, 2]], 1)
-    lo, hi = segment_min_max(local, labels, k)
+    return _boxes(ck.box_stats(np.ascontiguousarray(xyz, dtype=np.float64), labels.astype(np.int64), k))
+
+
+def _boxes(stats) -> Boxes:
+    _, mean, yaw, lo, hi, _ = stats
     mid = (lo + hi) / 2
     cy, sy = np.cos(yaw), np.sin(yaw)
     centroid = np.stack(
         [mean[:, 0] + cy * mid[:, 0] - sy * mid[:, 1], mean[:, 1] + sy * mid[:, 0] + cy * mid[:, 1], mid[:, 2]], 1
     )
     return Boxes(centroid=centroid, size=hi - lo, yaw=yaw)
-
-
-def thickness(xyz: np.ndarray, labels: np.ndarray, k: int) -> np.ndarray:
-    """(k,) RMS distance of each cluster's points from its main horizontal line (the smaller principal
-    deviation of x, y)."""
-    cnt = np.maximum(np.bincount(labels, minlength=k), 1).astype(np.float64)
-    mean = np.stack([np.bincount(labels, xyz[:, a], k) for a in (0, 1)], 1) / cnt[:, None]
-    d = xyz[:, :2] - mean[labels]
-    sxx, syy, sxy = (np.bincount(labels, w, k) / cnt for w in (d[:, 0] ** 2, d[:, 1] ** 2, d[:, 0] * d[:, 1]))
-    return np.sqrt(np.maximum((sxx + syy) / 2 - np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2), 0))
 
 
 def compact(labels: np.ndarray, keep: np.ndarray) -> np.ndarray:
@@ -144,9 +101,10 @@ class Clusterer:
         cnt = np.bincount(labels[labels >= 0]) if (labels >= 0).any() else np.zeros(0, dtype=np.int64)
         labels = compact(labels, (cnt >= self.min_points) & (cnt <= 2 * self.max_points))
         idx = np.flatnonzero(labels >= 0)
-        p, lab = xyz[idx], labels[idx]
+        p, lab = np.ascontiguousarray(xyz[idx], dtype=np.float64), labels[idx]
         k = int(lab.max()) + 1 if len(lab) else 0
-        boxes = cluster_boxes(p, lab, k)
+        stats = ck.box_stats(p, lab, k)
+        boxes = _boxes(stats)
         lab, k = self._split(p, lab, boxes, k)
         if k != len(boxes.yaw):
             cnt = np.bincount(lab, minlength=k)
@@ -155,13 +113,14 @@ class Clusterer:
                 keep = compact(lab, ~small)
                 idx, p, lab = idx[keep >= 0], p[keep >= 0], keep[keep >= 0]
                 k = int((~small).sum())
-            boxes = cluster_boxes(p, lab, k)
-        cnt = np.bincount(lab, minlength=k)
+            stats = ck.box_stats(p, lab, k)
+            boxes = _boxes(stats)
+        cnt, thick = stats[0], stats[5]
         ok = (cnt <= self.max_points) & (boxes.size[:, 2] >= self.min_height) & (boxes.size[:, 2] <= self.max_height)
         ok &= np.maximum(boxes.size[:, 0], boxes.size[:, 1]) <= self.max_width
-        ok &= ~((cnt >= 30) & (thickness(p, lab, k) < self.min_thickness))
+        ok &= ~((cnt >= 30) & (thick < self.min_thickness))
         if height is not None and k:
-            ok &= segment_min_max(height[idx][:, None], lab, k)[1][:, 0] >= self.min_top
+            ok &= ck.label_max(np.ascontiguousarray(height[idx], dtype=np.float64), lab, k) >= self.min_top
         out = np.full(len(xyz), -1, dtype=np.int64)
         out[idx] = compact(lab, ok)
         return out, Boxes(boxes.centroid[ok], boxes.size[ok], boxes.yaw[ok])
@@ -177,10 +136,8 @@ class Clusterer:
         if len(wide) == 0:
             return lab, k
         out = lab.copy()
-        order = np.argsort(lab, kind="stable")
-        starts = np.searchsorted(lab[order], np.arange(k + 1))
         for c in wide:
-            idx = order[starts[c] : starts[c + 1]]
+            idx = np.flatnonzero(lab == c)
             z = p[idx, 2]
             top, height = z.max(), np.ptp(z)
             # where the whole body is in view, the centres come from above the hips: a walker's legs in

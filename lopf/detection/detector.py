@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lopf.detection import kernels
 from lopf.detection.classifier import Classifier
 from lopf.detection.clustering import Boxes, Clusterer
 from lopf.detection.features import Features, compute_features
@@ -158,23 +159,21 @@ class Detector:
             t = now
 
         n = len(points)
-        xyz = np.stack([points["x"], points["y"], points["z"]], 1).astype(np.float64)
         ring = points["ring"] if "ring" in points.dtype.names else None
         # region of interest: finite points within range
-        r = np.sqrt(np.einsum("ij,ij->i", xyz, xyz))
-        roi = np.flatnonzero(np.isfinite(r) & (r >= self.min_range) & (r <= self.max_range))
+        roi, xyz = kernels.region_of_interest(points["x"], points["y"], points["z"], self.min_range, self.max_range)
         lap("roi")
         # ground plane by RANSAC with last frame's plane as prior; keep what is above it and below max height
         ground = np.zeros(n, dtype=bool)
-        height = self.ground.fit(xyz[roi])
+        height = self.ground.fit(xyz)
         if height is not None:
-            on_ground = self.ground.is_ground(xyz[roi], height)
+            on_ground = self.ground.is_ground(xyz, height)
             ground[roi[on_ground]] = True
             above = ~on_ground & (height <= self.max_height)
-            roi, height = roi[above], height[above]
+            roi, height, xyz = roi[above], height[above], xyz[above]
         lap("ground")
         # statistical outlier removal on the non-ground points
-        p = xyz[roi]
+        p = xyz
         nb = neighbourhood(p, None if ring is None else ring[roi], self.clusterer.neighbours, self._columns)
         self._columns = getattr(nb, "cols", None)
         nb.keep(self.outliers.inliers(p, nb))

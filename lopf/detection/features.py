@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lopf.detection import cluster_kernels as ck
+
 
 @dataclass(frozen=True)
 class FeatureSpec:
@@ -61,27 +63,23 @@ def compute_features(xyz: np.ndarray, labels: np.ndarray, k: int, spec: FeatureS
             np.zeros((0, *spec.f4_bins)),
             np.zeros((0, *spec.grid)),
         )
-    keep = labels >= 0
-    order = np.argsort(labels[keep], kind="stable")  # points grouped by cluster, for the min/max reductions
-    p, lab = xyz[keep][order].astype(np.float64), labels[keep][order]
-    starts = np.searchsorted(lab, np.arange(k))
-    cnt = np.bincount(lab, minlength=k).astype(np.float64)
-    f1 = cnt
-    f2 = np.minimum.reduceat(np.linalg.norm(p, axis=1), starts)
-    w = 1.0 / cnt[lab]
-    mean = np.stack([np.bincount(lab, p[:, a], k) for a in range(3)], 1) / cnt[:, None]
-    d = p - mean[lab]
-    cov = np.empty((k, 3, 3))
-    for a in range(3):
-        for b in range(a, 3):
-            cov[:, a, b] = cov[:, b, a] = np.bincount(lab, d[:, a] * d[:, b], k) / cnt
+    p = np.ascontiguousarray(xyz, dtype=np.float64)
+    lab = np.ascontiguousarray(labels, dtype=np.int64)
+    cnt, rmin, mean, cov, box_lo, box_hi = ck.moments(p, lab, k)
     axes = principal_axes(cov, mean)
-    proj = np.einsum("nd,nad->na", d, axes[lab])  # (N, 3) coordinates along e1, e2, e3
-    lo, hi = np.minimum.reduceat(proj, starts, axis=0), np.maximum.reduceat(proj, starts, axis=0)
-    f3 = _hist2d(proj, lo, hi, (0, 1), lab, w, k, spec.f3_bins)
-    f4 = _hist2d(proj, lo, hi, (0, 2), lab, w, k, spec.f4_bins)
-    f5 = _voxels(p, lab, w, k, starts, spec.grid, spec.voxel_pad_m)
-    return Features(f1, f2, f3, f4, f5)
+    f3, f4, f5 = ck.histograms(
+        p,
+        lab,
+        k,
+        cnt,
+        mean,
+        axes,
+        box_lo,
+        box_hi,
+        *(tuple(map(int, b)) for b in (spec.f3_bins, spec.f4_bins, spec.grid)),
+        float(spec.voxel_pad_m),
+    )
+    return Features(cnt.astype(np.float64), rmin, f3, f4, f5)
 
 
 def principal_axes(cov: np.ndarray, mean: np.ndarray) -> np.ndarray:
@@ -95,27 +93,3 @@ def principal_axes(cov: np.ndarray, mean: np.ndarray) -> np.ndarray:
     axes[:, 1] *= np.where(np.sum(axes[:, 1] * left, axis=1) < 0, -1.0, 1.0)[:, None]
     axes[:, 2] = np.cross(axes[:, 0], axes[:, 1])
     return axes
-
-
-def _bin(values: np.ndarray, lo: np.ndarray, hi: np.ndarray, lab: np.ndarray, n_bins: int) -> np.ndarray:
-    """Bin index of each value over its cluster's own min-max range."""
-    span = hi - lo
-    rel = (values - lo[lab]) / np.where(span > 0, span, 1.0)[lab]
-    return np.clip((rel * n_bins).astype(np.int64), 0, n_bins - 1)
-
-
-def _hist2d(proj, lo, hi, axes, lab, w, k, bins) -> np.ndarray:
-    a, b = axes
-    ia = _bin(proj[:, a], lo[:, a], hi[:, a], lab, bins[0])
-    ib = _bin(proj[:, b], lo[:, b], hi[:, b], lab, bins[1])
-    flat = (lab * bins[0] + ia) * bins[1] + ib
-    return np.bincount(flat, w, k * bins[0] * bins[1]).reshape(k, *bins)
-
-
-def _voxels(p, lab, w, k, starts, grid, pad) -> np.ndarray:
-    lo, hi = np.minimum.reduceat(p, starts, axis=0), np.maximum.reduceat(p, starts, axis=0)
-    g = np.asarray(grid)
-    idx = np.floor(g * (p - lo[lab]) / (hi - lo + pad)[lab]).astype(np.int64)
-    idx = np.clip(idx, 0, g - 1)
-    flat = ((lab * g[0] + idx[:, 0]) * g[1] + idx[:, 1]) * g[2] + idx[:, 2]
-    return np.bincount(flat, w, k * int(np.prod(g))).reshape(k, *grid)

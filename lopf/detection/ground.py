@@ -4,6 +4,7 @@ prior: candidates are drawn from a band around it, and it stands in when a frame
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 
 class GroundPlane:
@@ -37,6 +38,7 @@ class GroundPlane:
 
     def fit(self, xyz: np.ndarray) -> np.ndarray | None:
         """Fit this frame's plane and return the heights of the points above it (None: no ground found)."""
+        xyz = np.ascontiguousarray(xyz, dtype=np.float64)
         plane = self._ransac(xyz)
         if plane is not None:
             self.plane = plane
@@ -47,42 +49,102 @@ class GroundPlane:
 
     def is_ground(self, xyz: np.ndarray, height: np.ndarray) -> np.ndarray:
         """Points on the ground or below it (noise under the floor), within a range-dependent tolerance."""
-        r = np.hypot(xyz[:, 0], xyz[:, 1])
-        return height < self.distance_m + self.distance_per_m * r
+        xyz, height = (np.ascontiguousarray(a, dtype=np.float64) for a in (xyz, height))
+        return _below(xyz, height, self.distance_m, self.distance_per_m)
 
     def _ransac(self, xyz: np.ndarray) -> tuple[np.ndarray, float] | None:
-        r = np.hypot(xyz[:, 0], xyz[:, 1])
-        cand = (r < self.candidate_range_m) & (xyz[:, 2] < -self.below_sensor_m)
-        if self.plane is not None:
-            n, d = self.plane
-            cand &= np.abs(xyz @ n + d) < self.prior_band_m
+        n, d = self.plane if self.plane is not None else (np.zeros(3), 0.0)
+        cand = _candidates(
+            xyz, self.candidate_range_m, -self.below_sensor_m, self.plane is not None, n, d, self.prior_band_m
+        )
+        if len(cand) < 20:
+            return None
         pts = xyz[cand]
-        if len(pts) < 20:
-            return None
         sub = pts[self.rng.integers(0, len(pts), self.sample)] if len(pts) > self.sample else pts
-        tri = sub[self.rng.integers(0, len(sub), (self.iterations, 3))]
-        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        norm = np.linalg.norm(normal, axis=1)
-        ok = norm > 1e-9
-        normal = normal[ok] / norm[ok, None]
-        normal *= np.sign(normal[:, 2:3] + 1e-12)  # up
-        keep = normal[:, 2] >= self.min_nz
-        if not keep.any():
+        found, n0, d0 = _best_plane(
+            sub, self.rng.integers(0, len(sub), (self.iterations, 3)), self.min_nz, self.distance_m
+        )
+        if not found:
             return None
-        normal, tri = normal[keep], tri[ok][keep]
-        d = -np.sum(normal * tri[:, 0], axis=1)
-        inliers = np.abs(sub @ normal.T + d) < self.distance_m  # (sample, hypotheses)
-        best = int(np.argmax(inliers.sum(axis=0)))
-        n0, d0 = normal[best], d[best]
-        close = pts[np.abs(pts @ n0 + d0) < self.distance_m]
-        if len(close) < 3:
+        count, mean, cov = _close_moments(pts, n0, float(d0), self.distance_m)
+        if count < 3:
             return None
-        n, d = _least_squares_plane(close)
+        n, d = _least_squares_plane(mean, cov)
         return (n, d) if n[2] >= self.min_nz else (n0, float(d0))
 
 
-def _least_squares_plane(pts: np.ndarray) -> tuple[np.ndarray, float]:
-    c = pts.mean(axis=0)
-    _, _, vt = np.linalg.svd(pts - c, full_matrices=False)
-    n = vt[-1] * np.sign(vt[-1][2] + 1e-12)
-    return n, float(-n @ c)
+def _least_squares_plane(mean: np.ndarray, cov: np.ndarray) -> tuple[np.ndarray, float]:
+    """The plane through mean along the two largest principal directions of cov, normal up."""
+    _, vec = np.linalg.eigh(cov)
+    n = vec[:, 0] * np.sign(vec[2, 0] + 1e-12)
+    return n, float(-n @ mean)
+
+
+@njit(cache=True)
+def _best_plane(sub, tri, min_nz, dist):
+    """Of the planes through the point triples tri (indices into sub) that tilt at most to min_nz, the one
+    with the most points of sub within dist (the first of equals): (found, normal up, d)."""
+    best, best_n, best_d = -1, np.zeros(3), 0.0
+    for h in range(len(tri)):
+        a, b, c = sub[tri[h, 0]], sub[tri[h, 1]], sub[tri[h, 2]]
+        n = np.cross(b - a, c - a)
+        norm = np.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
+        if norm <= 1e-9:
+            continue
+        n = n / norm
+        if n[2] + 1e-12 < 0:
+            n = -n
+        if n[2] < min_nz:
+            continue
+        d = -(n[0] * a[0] + n[1] * a[1] + n[2] * a[2])
+        count = 0
+        for i in range(len(sub)):
+            if abs(sub[i, 0] * n[0] + sub[i, 1] * n[1] + sub[i, 2] * n[2] + d) < dist:
+                count += 1
+        if count > best:
+            best, best_n, best_d = count, n, d
+    return best >= 0, best_n, best_d
+
+
+@njit(cache=True)
+def _candidates(xyz, max_range, max_z, has_prior, n, d, band):
+    """Indices of the points that may be ground: near, below the sensor, and near the prior plane if any."""
+    out = np.empty(len(xyz), dtype=np.int64)
+    m = 0
+    for i in range(len(xyz)):
+        x, y, z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+        if np.sqrt(x * x + y * y) < max_range and z < max_z:
+            if not has_prior or abs(x * n[0] + y * n[1] + z * n[2] + d) < band:
+                out[m] = i
+                m += 1
+    return out[:m]
+
+
+@njit(cache=True)
+def _close_moments(pts, n, d, dist):
+    """Count, mean and covariance of the points within dist of the plane (n, d)."""
+    m = 0
+    mean = np.zeros(3)
+    close = np.empty(len(pts), dtype=np.bool_)
+    for i in range(len(pts)):
+        close[i] = abs(pts[i, 0] * n[0] + pts[i, 1] * n[1] + pts[i, 2] * n[2] + d) < dist
+        if close[i]:
+            m += 1
+            for a in range(3):
+                mean[a] += pts[i, a]
+    mean /= max(m, 1)
+    cov = np.zeros((3, 3))
+    for i in range(len(pts)):
+        if close[i]:
+            for a in range(3):
+                for b in range(3):
+                    cov[a, b] += (pts[i, a] - mean[a]) * (pts[i, b] - mean[b])
+    return m, mean, cov / max(m, 1)
+
+
+@njit(cache=True)
+def _below(xyz, height, dist, dist_per_m):
+    out = np.empty(len(xyz), dtype=np.bool_)
+    for i in range(len(xyz)):
+        out[i] = height[i] < dist + dist_per_m * np.sqrt(xyz[i, 0] ** 2 + xyz[i, 1] ** 2)
+    return out

@@ -1,6 +1,7 @@
-"""Compiled loops over the scan grid (numba): the neighbour candidates, their distances, the mean distance to
-the m nearest, and union-find over the links closer than a tolerance. Each is one pass over the ring × column
-cells; lopf.detection.neighbours defines what they compute."""
+"""Compiled loops (numba) over a frame's points and its scan grid: the region of interest, the cells of the
+scan, the neighbour candidates, their distances, the mean distance to the m nearest, and union-find over the
+links closer than a tolerance. Each is one pass over the points or the ring × column cells;
+lopf.detection.neighbours defines what they compute."""
 
 from __future__ import annotations
 
@@ -39,8 +40,9 @@ def _row_scan(valid, r, C, before, after):
 
 
 @njit(cache=True)
-def candidates(valid, cell_xyz):
-    """(K, R*C) candidate cells (-1: none) and distances (inf: none) of every filled cell."""
+def candidates(valid, xyz, occupant):
+    """(K, R*C) candidate cells (-1: none) and distances (inf: none; float32) of every filled cell; xyz of the
+    points, occupant the point of each cell."""
     R, C = valid.shape
     cand = np.full((K, R * C), -1, dtype=np.int64)
     dist = np.full((K, R * C), np.inf, dtype=np.float32)
@@ -66,12 +68,15 @@ def candidates(valid, cell_xyz):
                     continue
                 cand[2 + 2 * j, here] = rr * C + before[rr, c]
                 cand[3 + 2 * j, here] = rr * C + after[rr, c]
+            p = occupant[here]
+            x, y, z = np.float32(xyz[p, 0]), np.float32(xyz[p, 1]), np.float32(xyz[p, 2])
             for k in range(K):
                 o = cand[k, here]
                 if o >= 0:
-                    dx = cell_xyz[here, 0] - cell_xyz[o, 0]
-                    dy = cell_xyz[here, 1] - cell_xyz[o, 1]
-                    dz = cell_xyz[here, 2] - cell_xyz[o, 2]
+                    q = occupant[o]
+                    dx = x - np.float32(xyz[q, 0])
+                    dy = y - np.float32(xyz[q, 1])
+                    dz = z - np.float32(xyz[q, 2])
                     dist[k, here] = np.sqrt(dx * dx + dy * dy + dz * dz)
     return cand, dist
 
@@ -169,6 +174,39 @@ def components(valid_flat, cand, dist, tol_cell):
 
 
 @njit(cache=True)
+def point_components(xyz, cell_of_point, occupant, alive, shared, cand, dist, tol):
+    """(N,) component label of each point (-1: not alive): the cells' components with each cell's tolerance
+    that of its point, then the points that are not their cell's own joined as join_shared does."""
+    cells = len(occupant)
+    valid = np.zeros(cells, dtype=np.bool_)
+    tol_cell = np.zeros(cells)
+    for c in range(cells):
+        o = occupant[c]
+        if o >= 0 and alive[o]:
+            valid[c] = True
+            tol_cell[c] = tol[o]
+    cell_label, n_labels = components(valid, cand, dist, tol_cell)
+    labels = np.full(len(xyz), -1, dtype=np.int64)
+    n_shared = 0
+    for i in range(len(xyz)):
+        if alive[i]:
+            if shared[i]:
+                n_shared += 1
+            else:
+                labels[i] = cell_label[cell_of_point[i]]
+    if n_shared:
+        idx = np.empty(n_shared, dtype=np.int64)
+        j = 0
+        for i in range(len(xyz)):
+            if alive[i] and shared[i]:
+                idx[j] = i
+                j += 1
+        home = cell_of_point[idx]
+        labels[idx] = join_shared(xyz, idx, home, occupant, cand, cell_label, tol, n_labels)
+    return labels
+
+
+@njit(cache=True)
 def join_shared(xyz, shared, home, occupant, cand, cell_label, tol, first_free):
     """Labels of points that are not their cell's own: the nearest point of the cell or its candidates within
     tolerance lends its label; else a new label each."""
@@ -192,3 +230,50 @@ def join_shared(xyz, shared, home, occupant, cand, cell_label, tol, first_free):
             out[s] = nxt
             nxt += 1
     return out
+
+
+@njit(cache=True)
+def scan_cells(xyz, ring, cols):
+    """Each point's cell ring × column (columns by azimuth, as float32), the nearest point of each cell (-1:
+    empty; among points at the same range, the last), and whether a point is not its cell's own."""
+    n = len(xyz)
+    rows = 1
+    for i in range(n):
+        rows = max(rows, ring[i] + 1)
+    scale = np.float32(cols / (2 * np.pi))
+    two_pi = np.float32(2 * np.pi)
+    cell = np.empty(n, dtype=np.int64)
+    occupant = np.full(rows * cols, -1, dtype=np.int64)
+    best = np.full(rows * cols, np.inf)
+    for i in range(n):
+        az = np.float32(np.arctan2(xyz[i, 1], xyz[i, 0]))
+        if az < 0:
+            az = az + two_pi
+        col = min(int(az * scale), cols - 1)
+        c = ring[i] * cols + col
+        cell[i] = c
+        r2 = xyz[i, 0] * xyz[i, 0] + xyz[i, 1] * xyz[i, 1] + xyz[i, 2] * xyz[i, 2]
+        if r2 <= best[c]:
+            best[c] = r2
+            occupant[c] = i
+    shared = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        shared[i] = occupant[cell[i]] != i
+    return rows, cell, occupant, shared
+
+
+@njit(cache=True)
+def region_of_interest(x, y, z, min_range, max_range):
+    """Indices and float64 xyz of the finite points with min_range <= range <= max_range."""
+    n = len(x)
+    idx = np.empty(n, dtype=np.int64)
+    xyz = np.empty((n, 3))
+    m = 0
+    for i in range(n):
+        px, py, pz = np.float64(x[i]), np.float64(y[i]), np.float64(z[i])
+        r = np.sqrt(px * px + py * py + pz * pz)
+        if np.isfinite(r) and min_range <= r <= max_range:
+            idx[m] = i
+            xyz[m, 0], xyz[m, 1], xyz[m, 2] = px, py, pz
+            m += 1
+    return idx[:m], xyz[:m]

@@ -24,18 +24,13 @@ class ScanNeighbourhood:
     def __init__(self, xyz: np.ndarray, ring: np.ndarray, columns: int | None = None):
         n = self.n = len(xyz)
         self.xyz = np.ascontiguousarray(xyz, dtype=np.float64)
-        az = np.arctan2(xyz[:, 1], xyz[:, 0]).astype(np.float32)
-        az[az < 0] += np.float32(2 * np.pi)
-        ring = ring.astype(np.int64)
-        self.rows = int(ring.max()) + 1 if n else 1
-        self.cols = columns or estimate_columns(az, ring)
-        col = np.minimum((az * np.float32(self.cols / (2 * np.pi))).astype(np.int64), self.cols - 1)
-        cell = ring * self.cols + col
-        occupant = np.full(self.rows * self.cols, -1, dtype=np.int64)
-        by_range = np.argsort(-np.einsum("ij,ij->i", xyz, xyz), kind="stable")
-        occupant[cell[by_range]] = by_range  # the nearest point of each cell wins (the last write)
-        self.cell_of_point, self.occupant = cell, occupant
-        self.shared = occupant[cell] != np.arange(n)
+        ring = np.ascontiguousarray(ring, dtype=np.int64)
+        if columns is None:
+            az = np.arctan2(xyz[:, 1], xyz[:, 0]).astype(np.float32)
+            az[az < 0] += np.float32(2 * np.pi)
+            columns = estimate_columns(az, ring)
+        self.cols = columns
+        self.rows, self.cell_of_point, self.occupant, self.shared = kernels.scan_cells(self.xyz, ring, columns)
         self.alive = np.ones(n, dtype=bool)
         self._cand: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -51,9 +46,7 @@ class ScanNeighbourhood:
         above (each pair of rings is seen once, from the lower)."""
         if self._cand is None:
             valid = self._valid()
-            cell_xyz = np.zeros((self.rows * self.cols, 3), dtype=np.float32)
-            cell_xyz[valid] = self.xyz[self.occupant[valid]]
-            self._cand = kernels.candidates(valid.reshape(self.rows, self.cols), cell_xyz)
+            self._cand = kernels.candidates(valid.reshape(self.rows, self.cols), self.xyz, self.occupant)
         return self._cand
 
     def _shared_alive(self) -> tuple[np.ndarray, np.ndarray]:
@@ -80,16 +73,10 @@ class ScanNeighbourhood:
         one's tolerance (-1 for dropped points). A point sharing a cell (a second return) takes the label of the
         nearest point among its cell and the cell's candidates when close enough, else one of its own."""
         cand, dist = self._candidates()
-        valid = self._valid()
-        tol = np.asarray(tol, dtype=np.float64)
-        tol_cell = np.zeros(self.rows * self.cols)
-        tol_cell[valid] = tol[self.occupant[valid]]
-        cell_label, n_labels = kernels.components(valid, cand, dist, tol_cell)
-        labels = cell_label[self.cell_of_point]
-        shared, home = self._shared_alive()
-        if len(shared):
-            labels[shared] = kernels.join_shared(self.xyz, shared, home, self.occupant, cand, cell_label, tol, n_labels)
-        return np.where(self.alive, labels, -1)
+        tol = np.ascontiguousarray(np.broadcast_to(tol, (self.n,)), dtype=np.float64)
+        return kernels.point_components(
+            self.xyz, self.cell_of_point, self.occupant, self.alive, self.shared, cand, dist, tol
+        )
 
 
 class TreeNeighbourhood:
