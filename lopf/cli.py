@@ -556,6 +556,15 @@ def demo(
     ] = Path("results"),
     seconds: Annotated[float, typer.Option("--seconds", min=1.0, max=600.0, help="Length of the scene.")] = 40.0,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the scene.")] = 0,
+    latency_ms: Annotated[
+        float,
+        typer.Option(
+            "--latency",
+            min=0.0,
+            max=1000.0,
+            help="From the end of a sweep to its command acting on the robot; fixed, so that a run repeats.",
+        ),
+    ] = 50.0,
 ) -> None:
     """Run lopf end to end in the closed loop: a simulated robot with a VLP-16, driven by lopf's commands,
     follows one of three people through a furnished room.
@@ -568,7 +577,7 @@ def demo(
     typer.echo(f"following one of three people for {seconds:g} s in a simulated furnished room (closed loop) ...")
     with _progress(n, "frames") as bar:
         task = bar.add_task("demo", total=n)
-        metrics = run_demo(folder, seconds, seed, progress=lambda k: bar.advance(task, k))
+        metrics = run_demo(folder, seconds, seed, latency_s=latency_ms / 1e3, progress=lambda k: bar.advance(task, k))
     for name, value in table(metrics):
         typer.echo(f"{name:>32}: {value}")
     typer.echo(f"{'results':>32}: {folder}")

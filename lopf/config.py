@@ -112,6 +112,11 @@ class OdometryConfig(Strict):
     max_jump_m: float = Field(
         0.5, gt=0, description="kiss_icp: a frame whose pose is this far from the motion so far is a failed frame"
     )
+    background: bool | None = Field(
+        None,
+        description="kiss_icp: register in a separate process, off the frame loop; a frame's pose is then predicted "
+        "from the last registered ones (default: on in lopf live, off elsewhere, where results must repeat)",
+    )
 
 
 class TrackingConfig(Strict):

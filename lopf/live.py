@@ -368,6 +368,8 @@ class LiveRun:
     """`lopf live`: one run, into its own results folder."""
 
     def __init__(self, cfg, sensor, options: LiveOptions, folder: Path, rrd: Path | None = None):
+        if cfg.odometry.background is None:  # live: registration off the frame loop unless the config says
+            cfg = cfg.model_copy(update={"odometry": cfg.odometry.model_copy(update={"background": True})})
         self.cfg, self.sensor, self.opt, self.folder, self.rrd = cfg, sensor, options, folder, rrd
         self.stats = LiveStats()
         self.stop_event = threading.Event()

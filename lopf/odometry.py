@@ -25,36 +25,37 @@ from lopf.types import Frame
 
 log = logging.getLogger(__name__)
 
+SHARED = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<f4")])  # a frame handed to the odometry process
+
 
 class Odometry:
+    """`pose(frame)` per frame. With `odometry.background`, KISS-ICP runs in its own process, off the frame loop
+    (lopf live's default): a frame is handed over when the registration is free, and its pose is predicted from
+    the last registered frames (their motion carried on to this frame's stamp)."""
+
     def __init__(self, cfg):
         self.cfg, self.mode = cfg, cfg.mode
-        self.failures = 0
-        self.last = np.eye(4)
-        self.delta = np.eye(4)
-        self.last_ns: int | None = None
-        self._icp = None
         self._poses: tuple[np.ndarray | None, np.ndarray] | None = None
+        self._reg: Registration | BackgroundRegistration | None = None
         if self.mode == "poses":
             self._poses = read_poses(Path(cfg.poses_file)) if cfg.poses_file else None
             if self._poses is None:
                 raise ConfigError("odometry.mode is 'poses' but odometry.poses_file is empty")
         if self.mode == "kiss_icp":
-            self._icp = self._make_icp()
+            self._reg = BackgroundRegistration(cfg) if cfg.background else Registration(cfg)
 
-    def _make_icp(self):
-        from kiss_icp.config import KISSConfig
-        from kiss_icp.kiss_icp import KissICP
-
-        c = KISSConfig()
-        c.mapping.voxel_size = self.cfg.voxel_size_m
-        c.data.max_range, c.data.min_range = self.cfg.max_range_m, self.cfg.min_range_m
-        c.data.deskew = self.cfg.deskew
-        c.registration.max_num_threads = 1
-        return KissICP(c)
+    @property
+    def failures(self) -> int:
+        """Frames whose registration failed (their pose was extrapolated)."""
+        return self._reg.failures if self._reg is not None else 0
 
     def reset(self) -> None:
+        self.close()
         self.__init__(self.cfg)
+
+    def close(self) -> None:
+        if isinstance(self._reg, BackgroundRegistration):
+            self._reg.close()
 
     def pose(self, frame: Frame) -> np.ndarray:
         """T_world_sensor of this frame."""
@@ -70,7 +71,7 @@ class Odometry:
             return np.eye(4)
         if self.mode == "poses":
             return self._from_file(frame)
-        return self._register(frame)
+        return self._reg.pose(frame)
 
     def _from_file(self, frame: Frame) -> np.ndarray:
         stamps, poses = self._poses
@@ -83,19 +84,55 @@ class Odometry:
         i = int(np.argmin(np.abs(stamps - frame.stamp_ns * 1e-9)))
         return poses[i]
 
-    def _register(self, frame: Frame) -> np.ndarray:
-        if self.last_ns is not None and frame.stamp_ns <= self.last_ns:
-            return self.last  # out of order or repeated: the pose stays
-        self.last_ns = frame.stamp_ns
-        xyz = frame.xyz.astype(np.float64)
-        ok = np.isfinite(xyz).all(axis=1)
+
+def registration_input(points: np.ndarray, deskew: bool) -> tuple[np.ndarray, np.ndarray]:
+    """The finite points of a frame's points and their times within the sweep (0..1; zeros without per-point
+    times)."""
+    xyz = np.stack([points["x"], points["y"], points["z"]], 1).astype(np.float64)
+    ok = np.isfinite(xyz.sum(axis=1))
+    if not ok.all():
         xyz = xyz[ok]
-        if "t" in frame.points.dtype.names and self.cfg.deskew:
-            t = frame.points["t"][ok].astype(np.float64)
-            span = float(t.max() - t.min()) if len(t) else 0.0
-            stamps = (t - t.min()) / span if span > 0 else np.zeros(len(xyz))
-        else:
-            stamps = np.zeros(len(xyz))
+    if "t" in points.dtype.names and deskew and len(xyz):
+        t = points["t"][ok].astype(np.float64)
+        lo, span = float(t.min()), float(np.ptp(t))
+        stamps = (t - lo) / span if span > 0 else np.zeros(len(xyz))
+    else:
+        stamps = np.zeros(len(xyz))
+    return xyz, stamps
+
+
+class Registration:
+    """KISS-ICP on every frame, in this process. A failed frame (an exception, too few points, a jump) gets the
+    pose extrapolated from the last motion, and registration restarts from there."""
+
+    def __init__(self, cfg, start: np.ndarray | None = None):
+        self.cfg = cfg
+        self.failures = 0
+        self.last = np.eye(4) if start is None else _rigid(start)
+        self.delta = np.eye(4)
+        self.last_ns: int | None = None
+        self._icp = self._make_icp()
+        if start is not None:
+            self._icp.last_pose = self.last
+
+    def _make_icp(self):
+        from kiss_icp.config import KISSConfig
+        from kiss_icp.kiss_icp import KissICP
+
+        c = KISSConfig()
+        c.mapping.voxel_size = self.cfg.voxel_size_m
+        c.data.max_range, c.data.min_range = self.cfg.max_range_m, self.cfg.min_range_m
+        c.data.deskew = self.cfg.deskew
+        c.registration.max_num_threads = 1
+        return KissICP(c)
+
+    def pose(self, frame: Frame) -> np.ndarray:
+        return self.register(*registration_input(frame.points, self.cfg.deskew), frame.stamp_ns, frame.index)
+
+    def register(self, xyz: np.ndarray, stamps: np.ndarray, stamp_ns: int, index: int) -> np.ndarray:
+        if self.last_ns is not None and stamp_ns <= self.last_ns:
+            return self.last  # out of order or repeated: the pose stays
+        self.last_ns = stamp_ns
         guess = _rigid(self.last @ self.delta)
         try:
             if len(xyz) < self.cfg.min_points:
@@ -108,7 +145,7 @@ class Odometry:
         except Exception as err:  # kiss-icp raises from C++; anything it does wrong is a failed frame
             self.failures += 1
             if self.failures == 1:
-                log.warning("frame %d: odometry failed (%s); extrapolating the last motion", frame.index, err)
+                log.warning("frame %d: odometry failed (%s); extrapolating the last motion", index, err)
             pose = guess
             self._icp = self._restart(pose)
         self.delta = _rigid(np.linalg.inv(self.last) @ pose)
@@ -121,6 +158,169 @@ class Odometry:
         icp.last_pose = _rigid(pose)
         icp.last_delta = _rigid(self.delta)
         return icp
+
+
+class BackgroundRegistration:
+    """Registration in a child process. `pose(frame)` never waits for it: it takes in the poses registered so
+    far, hands this frame over if the child is free (else the frame is not registered), and returns the last
+    registered pose moved on by the last registered motion, scaled to this frame's stamp. A child that dies
+    (KISS-ICP can abort its process) is restarted from the last pose and counted as a failure."""
+
+    READY_S = 60.0  # the child's start (imports) may take this long
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.restarts = 0
+        self._child_failures = 0
+        self.registered: list[tuple[int, np.ndarray]] = []  # (stamp_ns, pose): the last two
+        self.skipped = 0  # frames handed over while the child was busy
+        self._busy = False
+        self._last_ns: int | None = None
+        self._shm = None  # the points of the frame handed over (shared memory)
+        self._start(None)
+
+    def _start(self, pose: np.ndarray | None) -> None:
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._proc = ctx.Process(
+            target=_registration_child, args=(child, self.cfg.model_dump(), pose), daemon=True, name="lopf-odometry"
+        )
+        self._proc.start()
+        child.close()
+        try:
+            ready = self._conn.poll(self.READY_S) and self._conn.recv() == "ready"
+        except (EOFError, OSError):
+            ready = False
+        if not ready:
+            self.close()
+            raise RuntimeError("the odometry process did not start (kiss-icp)")
+        self._busy = False
+
+    def _collect(self) -> None:
+        try:
+            while self._conn.poll():
+                stamp_ns, pose, failures = self._conn.recv()
+                self._busy = False
+                self._child_failures = failures
+                self.registered = [*self.registered[-1:], (stamp_ns, pose)]
+        except (EOFError, OSError):
+            self._restart()
+
+    def _restart(self) -> None:
+        self.restarts += 1
+        log.warning("the odometry process ended; restarting it from the last pose")
+        last = self.registered[-1][1] if self.registered else None
+        self.close()
+        self._start(last)
+
+    def _share(self, points: np.ndarray) -> tuple[str, int, bool]:
+        """Copy x, y, z, t into the shared buffer (grown when too small): (its name, points, whether t is real)."""
+        from multiprocessing import shared_memory
+
+        n = len(points)
+        if self._shm is None or self._shm.size < n * SHARED.itemsize:
+            self._free()
+            self._shm = shared_memory.SharedMemory(create=True, size=max(n, 1 << 17) * 2 * SHARED.itemsize)
+        buf = np.ndarray(n, SHARED, buffer=self._shm.buf)
+        has_t = "t" in points.dtype.names
+        for name in ("x", "y", "z", "t"):
+            buf[name] = points[name] if name != "t" or has_t else 0.0
+        return self._shm.name, n, has_t
+
+    def _free(self) -> None:
+        if self._shm is not None:
+            self._shm.close()
+            self._shm.unlink()
+            self._shm = None
+
+    def wait(self, timeout_s: float = 10.0) -> None:
+        """Until the frame handed over last is registered (or timeout_s)."""
+        if self._busy and self._conn.poll(timeout_s):
+            self._collect()
+
+    def pose(self, frame: Frame) -> np.ndarray:
+        self._collect()
+        if not self._proc.is_alive() and not self._conn.poll():
+            self._restart()
+        if self._last_ns is None or frame.stamp_ns > self._last_ns:
+            self._last_ns = frame.stamp_ns
+            if self._busy:
+                self.skipped += 1
+            else:
+                try:
+                    self._conn.send((*self._share(frame.points), frame.stamp_ns, frame.index))
+                    self._busy = True
+                except (BrokenPipeError, OSError):
+                    self._restart()
+        return self.predict(frame.stamp_ns)
+
+    @property
+    def failures(self) -> int:
+        """Failed frames in the child, and restarts of it."""
+        return self.restarts + self._child_failures
+
+    def predict(self, stamp_ns: int) -> np.ndarray:
+        """The last registered pose carried on to stamp_ns by the last registered motion."""
+        if not self.registered:
+            return np.eye(4)
+        t1, last = self.registered[-1]
+        if len(self.registered) < 2 or stamp_ns <= t1:
+            return last
+        t0, before = self.registered[0]
+        return last @ scaled_motion(np.linalg.inv(before) @ last, (stamp_ns - t1) / max(t1 - t0, 1))
+
+    def close(self) -> None:
+        try:
+            self._conn.send(None)
+        except (BrokenPipeError, OSError):
+            pass
+        self._proc.join(timeout=2.0)
+        if self._proc.is_alive():
+            self._proc.kill()
+        self._conn.close()
+        self._free()
+
+
+def _registration_child(conn, cfg: dict, start) -> None:
+    """The odometry process: registers each frame it is sent and sends back (stamp_ns, pose, failures)."""
+    from multiprocessing import shared_memory
+
+    from lopf.config import OdometryConfig
+
+    reg = Registration(OdometryConfig(**cfg), start)
+    conn.send("ready")
+    shm = None
+    try:
+        while True:
+            try:
+                msg = conn.recv()
+            except (EOFError, OSError):
+                return
+            if msg is None:
+                return
+            name, n, has_t, stamp_ns, index = msg
+            if shm is None or shm.name != name:
+                if shm is not None:
+                    shm.close()
+                shm = shared_memory.SharedMemory(name=name)  # the parent's (its resource tracker too)
+            points = np.ndarray(n, SHARED, buffer=shm.buf).copy()
+            pose = reg.register(*registration_input(points, reg.cfg.deskew and has_t), stamp_ns, index)
+            conn.send((stamp_ns, pose, reg.failures))
+    finally:
+        if shm is not None:
+            shm.close()
+
+
+def scaled_motion(delta: np.ndarray, f: float) -> np.ndarray:
+    """The rigid motion delta applied f times (f may be fractional): its rotation vector and translation scaled."""
+    from scipy.spatial.transform import Rotation
+
+    out = np.eye(4)
+    out[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(delta[:3, :3]).as_rotvec() * f).as_matrix()
+    out[:3, 3] = delta[:3, 3] * f
+    return out
 
 
 def _rigid(T: np.ndarray) -> np.ndarray:

@@ -53,6 +53,7 @@ class Follower:
     def close(self) -> None:
         if self.reid is not None:
             self.reid.close()
+        self.odometry.close()
 
     def step(self, frame: Frame, now_ns: int | None = None) -> FrameResult:
         """One frame. `now_ns`: when its command is made (live: the wall clock; default the end of the sweep)."""

@@ -11,6 +11,7 @@ walking ahead of the robot; odometry on), and the real VLP-16 captures in ../sha
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import socket
 import subprocess
@@ -18,6 +19,8 @@ import sys
 import tempfile
 import threading
 from pathlib import Path
+
+import numpy as np
 
 from lopf.config import load_config
 from lopf.io.pcap import PcapSource, iter_udp
@@ -65,6 +68,8 @@ def one(path: Path, rate: float, odometry: str, work: Path) -> dict:
         sent = int(proc.stdout.split("sent ")[1].split()[0])
         t.join()
     live = out["live"]
+    with open(folder / "frames.csv") as f:
+        step = [float(row["total_ms"]) for row in csv.DictReader(f)]
     return {
         "stream": path.name,
         "rate": rate,
@@ -78,6 +83,7 @@ def one(path: Path, rate: float, odometry: str, work: Path) -> dict:
         "dropped": live["dropped_rotations"],
         "latency_ms_p50": live["latency_ms_p50"],
         "latency_ms_p95": live["latency_ms_p95"],
+        "step_ms_p50": float(np.median(step)) if step else None,
     }
 
 
@@ -103,14 +109,14 @@ def main() -> None:
         return
     print(
         "\n| stream | rate | packets sent / received | missing | rotations as offline | processed / dropped | "
-        "latency p50 / p95 (ms) |"
+        "latency p50 / p95 (ms) | of which the pipeline's step, p50 (ms) |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['stream']} | {r['rate']:g}x | {r['sent']} / {r['received']} | {r['missing']} | "
             f"{'yes' if r['rotations_as_offline'] else 'no'} | {r['processed']} / {r['dropped']} | "
-            f"{r['latency_ms_p50']:.1f} / {r['latency_ms_p95']:.1f} |"
+            f"{r['latency_ms_p50']:.1f} / {r['latency_ms_p95']:.1f} | {r['step_ms_p50']:.1f} |"
         )
 
 

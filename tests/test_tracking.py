@@ -257,6 +257,30 @@ def test_odometry_poses_files_and_failures(tmp_path):
     assert max(err) < 0.35 and np.median(err) < 0.2, np.round(err, 2)
 
 
+def test_odometry_in_its_own_process_predicts_and_survives_its_death():
+    sim = Simulation(make_scenario("standing", seed=4))
+    odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp", "background": True}}).odometry)
+    reg = odo._reg
+    try:
+        first, err = None, []
+        for i in range(25):
+            frame, _ = sim.frame(i)
+            truth, frame.T_world_sensor = frame.T_world_sensor, None
+            if i == 12:
+                reg._proc.kill()  # KISS-ICP can abort its process
+                reg._proc.join()
+            pose = odo.pose(frame)  # predicted from the frames registered before this one
+            reg.wait()
+            first = truth if first is None else first
+            err.append(np.linalg.norm(pose[:2, 3] - (np.linalg.inv(first) @ truth)[:2, 3]))
+        assert reg.restarts == 1 and odo.failures >= 1 and reg._proc.is_alive()
+        assert reg.skipped == 0  # each frame was registered before the next came
+        assert max(err) < 0.4 and np.median(err) < 0.2, np.round(err, 2)
+    finally:
+        odo.close()
+    assert not reg._proc.is_alive()
+
+
 def result(stamp: int, status: TargetStatus, tid, pos, tracks=()) -> FrameResult:
     r = FrameResult(frame_index=stamp, stamp_ns=int(stamp * 1e8), n_points=0, timings_ms={})
     p = None if pos is None else np.array([*pos, 0.9])

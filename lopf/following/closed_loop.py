@@ -2,7 +2,8 @@
 so what the sensor sees next depends on what lopf decided (the scripted trailing robot is replaced).
 
 The robot has its own limits (speed, turn rate, acceleration): it follows a command as a real base would, not
-instantly. A command made from sweep i takes effect at the end of sweep i plus the step's latency.
+instantly. A command made from sweep i takes effect at the end of sweep i plus a latency: a fixed one (the
+default, so that a run repeats exactly on any machine) or the time this machine took for the step.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from lopf.sim.robot import Robot
 from lopf.types import Command
 
 STEP_S = 0.01  # integration step of the unicycle
+LATENCY_S = 0.05  # from the end of a sweep to its command acting, by default
 
 
 @dataclass
@@ -96,10 +98,13 @@ class FollowingStats:
         }
 
 
-def run_closed_loop(sim, follower, frames: int, on_frame=None, settle_s: float = 3.0):
+def run_closed_loop(
+    sim, follower, frames: int, on_frame=None, settle_s: float = 3.0, latency_s: float | None = LATENCY_S
+):
     """Drive the simulation's robot with the follower's commands for `frames` sweeps. `on_frame(frame, record,
     result)` is called for each. Following errors are counted once the target was first reached (after
-    `settle_s`). Returns the FollowingStats."""
+    `settle_s`). A command acts `latency_s` after its sweep ends (None: after the time the step took here).
+    Returns the FollowingStats."""
     from lopf.io.labels import label_frame
     from lopf.types import TargetStatus
 
@@ -116,8 +121,8 @@ def run_closed_loop(sim, follower, frames: int, on_frame=None, settle_s: float =
         step_s = time.perf_counter() - t0
         stats.step_ms.append(step_s * 1e3)
         stats.frames += 1
-        # the command acts from the end of this sweep plus the time lopf took
-        robot.drive(result.command, (i + 1) * period + step_s)
+        # the command acts from the end of this sweep plus the latency
+        robot.drive(result.command, (i + 1) * period + (step_s if latency_s is None else latency_s))
         cmd = result.command
         stats.reasons[cmd.reason.value] = stats.reasons.get(cmd.reason.value, 0) + 1
         truth = label_frame(record)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from lopf.config import dump_config, load_config
 from lopf.eval.tracking import TrackingMetrics
-from lopf.following.closed_loop import closed_loop_sim, run_closed_loop
+from lopf.following.closed_loop import LATENCY_S, closed_loop_sim, run_closed_loop
 from lopf.io.labels import label_frame
 from lopf.io.results import ResultsWriter
 from lopf.pipeline import Follower
@@ -21,7 +21,16 @@ from lopf.viz import make_visualizer
 SCENARIO = "cluttered-3"
 
 
-def run_demo(folder: Path, seconds: float = 40.0, seed: int = 0, odometry: str = "kiss_icp", progress=None) -> dict:
+def run_demo(
+    folder: Path,
+    seconds: float = 40.0,
+    seed: int = 0,
+    odometry: str = "kiss_icp",
+    latency_s: float | None = LATENCY_S,
+    progress=None,
+) -> dict:
+    """The demo scene followed in the closed loop; a command acts `latency_s` after its sweep (None: after the
+    time this machine took for the step, which makes runs differ)."""
     cfg = load_config(None, {"odometry": {"mode": odometry}})
     spec = make_scenario(SCENARIO, seed=seed, frames=int(round(seconds * 10)))
     (folder / "scenario.yaml").write_text(spec.dump())  # the scene (its robot is driven by lopf instead)
@@ -49,7 +58,7 @@ def run_demo(folder: Path, seconds: float = 40.0, seed: int = 0, odometry: str =
 
     t0 = time.perf_counter()
     try:
-        stats = run_closed_loop(sim, follower, spec.frames, on_frame)
+        stats = run_closed_loop(sim, follower, spec.frames, on_frame, latency_s=latency_s)
     finally:
         follower.close()
         writer.close()
@@ -58,7 +67,13 @@ def run_demo(folder: Path, seconds: float = 40.0, seed: int = 0, odometry: str =
     trk = tracking.summary()
     fol = stats.summary()
     metrics = {
-        "scenario": {"name": SCENARIO, "seed": seed, "seconds": seconds, "odometry": odometry},
+        "scenario": {
+            "name": SCENARIO,
+            "seed": seed,
+            "seconds": seconds,
+            "odometry": odometry,
+            "command_latency_ms": None if latency_s is None else latency_s * 1e3,
+        },
         "tracking": trk,
         "following": fol,
         "speed": {
