@@ -98,7 +98,10 @@ class FastLoPFNet:
         b, X, Y, Z, _ = x.shape
         taps = _conv_taps((X, Y, Z))
         flat = _pad(x)
-        if cin <= cout:
+        if cout == 1:  # the products laid out (B, voxel × tap) as they come, and the 27 taps gathered and summed
+            prod = (flat.reshape(-1, cin) @ w_taps).reshape(b, -1)
+            y = _sum_last(np.take(prod, taps * 27 + np.arange(27), axis=1)).reshape(-1, 1)
+        elif cin <= cout:
             y = np.take(flat, taps, axis=1).reshape(b * X * Y * Z, 27 * cin) @ w_col
         else:  # every voxel × every tap, channels first, so that the 27-tap sum runs along the last axis
             prod = (flat.reshape(-1, cin) @ w_taps).reshape(b, -1, cout).transpose(0, 2, 1).copy()

@@ -39,6 +39,47 @@ def _row_scan(valid, r, C, before, after):
         after[c] = nxt
 
 
+@njit(cache=True, inline="always")
+def _cell_candidates(r, c, C, R, before, after, xyz, occupant, cand, dist):
+    """Fill cand[:, cell] and dist[:, cell] of the filled cell (r, c)."""
+    here = r * C + c
+    for k in range(K):
+        cand[k, here] = -1
+        dist[k, here] = np.inf
+    n1 = after[r, (c + 1) % C]
+    n2 = after[r, (n1 + 1) % C] if n1 >= 0 else -1
+    if n1 >= 0 and n1 != c:
+        cand[0, here] = r * C + n1
+    if n2 >= 0 and n2 != c:
+        cand[1, here] = r * C + n2
+    for j in range(2):
+        rr = r + 1 + j
+        if rr >= R or before[rr, c] < 0:
+            continue
+        cand[2 + 2 * j, here] = rr * C + before[rr, c]
+        cand[3 + 2 * j, here] = rr * C + after[rr, c]
+    p = occupant[here]
+    x, y, z = np.float32(xyz[p, 0]), np.float32(xyz[p, 1]), np.float32(xyz[p, 2])
+    for k in range(K):
+        o = cand[k, here]
+        if o >= 0:
+            q = occupant[o]
+            dx = x - np.float32(xyz[q, 0])
+            dy = y - np.float32(xyz[q, 1])
+            dz = z - np.float32(xyz[q, 2])
+            dist[k, here] = np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit(cache=True)
+def _scans(valid):
+    R, C = valid.shape
+    before = np.empty((R, C), dtype=np.int64)
+    after = np.empty((R, C), dtype=np.int64)
+    for r in range(R):
+        _row_scan(valid, r, C, before[r], after[r])
+    return before, after
+
+
 @njit(cache=True)
 def candidates(valid, xyz, occupant):
     """(K, R*C) candidate cells (-1: none) and distances (inf: none; float32) of every filled cell; xyz of the
@@ -46,39 +87,37 @@ def candidates(valid, xyz, occupant):
     R, C = valid.shape
     cand = np.full((K, R * C), -1, dtype=np.int64)
     dist = np.full((K, R * C), np.inf, dtype=np.float32)
-    before = np.empty((R, C), dtype=np.int64)
-    after = np.empty((R, C), dtype=np.int64)
-    for r in range(R):
-        _row_scan(valid, r, C, before[r], after[r])
+    before, after = _scans(valid)
     for r in range(R):
         for c in range(C):
-            if not valid[r, c]:
-                continue
+            if valid[r, c]:
+                _cell_candidates(r, c, C, R, before, after, xyz, occupant, cand, dist)
+    return cand, dist
+
+
+@njit(cache=True)
+def update_candidates(valid, xyz, occupant, cand, dist):
+    """The candidates after cells were emptied (valid, the cells still filled): a cell's candidates stay when
+    they are all still filled (nothing between them can have been filled), else they are found again; emptied
+    cells lose theirs. In place."""
+    R, C = valid.shape
+    before, after = _scans(valid)
+    for r in range(R):
+        for c in range(C):
             here = r * C + c
-            n1 = after[r, (c + 1) % C]
-            n2 = after[r, (n1 + 1) % C] if n1 >= 0 else -1
-            picks = (n1, n2)
-            for k in range(2):
-                col = picks[k]
-                if col >= 0 and col != c:
-                    cand[k, here] = r * C + col
-            for j in range(2):
-                rr = r + 1 + j
-                if rr >= R or before[rr, c] < 0:
-                    continue
-                cand[2 + 2 * j, here] = rr * C + before[rr, c]
-                cand[3 + 2 * j, here] = rr * C + after[rr, c]
-            p = occupant[here]
-            x, y, z = np.float32(xyz[p, 0]), np.float32(xyz[p, 1]), np.float32(xyz[p, 2])
+            if not valid[r, c]:
+                for k in range(K):
+                    cand[k, here] = -1
+                    dist[k, here] = np.inf
+                continue
+            stale = False
             for k in range(K):
                 o = cand[k, here]
-                if o >= 0:
-                    q = occupant[o]
-                    dx = x - np.float32(xyz[q, 0])
-                    dy = y - np.float32(xyz[q, 1])
-                    dz = z - np.float32(xyz[q, 2])
-                    dist[k, here] = np.sqrt(dx * dx + dy * dy + dz * dz)
-    return cand, dist
+                if o >= 0 and not valid[o // C, o % C]:
+                    stale = True
+                    break
+            if stale:
+                _cell_candidates(r, c, C, R, before, after, xyz, occupant, cand, dist)
 
 
 @njit(cache=True, inline="always")

@@ -33,6 +33,7 @@ class ScanNeighbourhood:
         self.rows, self.cell_of_point, self.occupant, self.shared = kernels.scan_cells(self.xyz, ring, columns)
         self.alive = np.ones(n, dtype=bool)
         self._cand: tuple[np.ndarray, np.ndarray] | None = None
+        self._stale = False  # points dropped since the candidates were found
 
     def _valid(self) -> np.ndarray:
         """(R*C,) the cells whose point is kept."""
@@ -44,9 +45,13 @@ class ScanNeighbourhood:
         """(K, R*C) candidate cells of each cell (-1: none) and the distances to them (inf: none): the next two
         filled cells along the ring, then the filled cells before / after the same azimuth on the two rings
         above (each pair of rings is seen once, from the lower)."""
-        if self._cand is None:
-            valid = self._valid()
-            self._cand = kernels.candidates(valid.reshape(self.rows, self.cols), self.xyz, self.occupant)
+        if self._cand is None or self._stale:
+            valid = self._valid().reshape(self.rows, self.cols)
+            if self._cand is None:
+                self._cand = kernels.candidates(valid, self.xyz, self.occupant)
+            else:  # points were dropped since: only the cells next to them change
+                kernels.update_candidates(valid, self.xyz, self.occupant, *self._cand)
+            self._stale = False
         return self._cand
 
     def _shared_alive(self) -> tuple[np.ndarray, np.ndarray]:
@@ -66,7 +71,7 @@ class ScanNeighbourhood:
     def keep(self, mask: np.ndarray) -> None:
         """Drop the points not in mask."""
         self.alive &= mask
-        self._cand = None
+        self._stale = True
 
     def components(self, tol: np.ndarray) -> np.ndarray:
         """(N,) label of each point's connected component, points joined when neighbours closer than the first
