@@ -50,6 +50,7 @@ odometry:
   deskew: true  # kiss_icp: undo the motion within a sweep (needs per-point times)
   min_points: 300  # kiss_icp: a frame with fewer points is a failed frame
   max_jump_m: 0.5  # kiss_icp: a frame whose pose is this far from the motion so far is a failed frame
+  background: null  # kiss_icp: register in a separate process, off the frame loop; a frame's pose is then predicted from the last registered ones (default: on in lopf live, off elsewhere, where results must repeat)
 tracking:
   filter: ukf  # a filter per person: ukf | pf (particle filter)
   motion: cv  # ukf motion model: cv (constant velocity) | ct (coordinated turn)
