@@ -63,6 +63,7 @@ tracking:
   gate_chi2: 9.21  # association gate on the squared Mahalanobis distance (99%)
   weak_gate_chi2: 5.99  # ... for weak clusters (95%)
   max_gate_m: 1.5  # and never farther than this
+  own_chi2: 2.0  # a detection this close (squared Mahalanobis) to one confirmed track and no other is that track's alone: another track does not take it, however the rest is assigned (0: off)
   weak_score: 0.1  # clusters above this person probability may keep a confirmed track alive (1: never)
   confirm_hits: 3  # a tentative track is confirmed after this many detections
   tentative_timeout_s: 0.3  # a tentative track not seen for this long is removed

@@ -133,6 +133,12 @@ class TrackingConfig(Strict):
     gate_chi2: float = Field(9.21, gt=0, description="association gate on the squared Mahalanobis distance (99%)")
     weak_gate_chi2: float = Field(5.99, gt=0, description="... for weak clusters (95%)")
     max_gate_m: float = Field(1.5, gt=0, description="and never farther than this")
+    own_chi2: float = Field(
+        2.0,
+        ge=0,
+        description="a detection this close (squared Mahalanobis) to one confirmed track and no other is that "
+        "track's alone: another track does not take it, however the rest is assigned (0: off)",
+    )
     weak_score: float = Field(
         0.1,
         gt=0,

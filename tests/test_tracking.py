@@ -78,6 +78,12 @@ def test_assignment_is_optimal_not_greedy():
     allowed = np.array([[True, False], [True, False]])
     assert assign(cost, allowed) == [(1, 0)] or assign(cost, allowed) == [(0, 0)]
     assert len(assign(cost, allowed)) == 1
+    # a far detection (cost 8) that a fragment (cost 2) would leave to the first track: with a cost for a miss
+    # (4.6 each), the near track takes it and the far one nothing
+    cost = np.array([[8.0, 50.0], [0.5, 2.0]])
+    allowed = np.array([[True, False], [True, True]])
+    assert sorted(assign(cost, allowed)) == [(0, 0), (1, 1)]
+    assert assign(cost, allowed, miss=4.6) == [(1, 0)]
     d2 = mahalanobis2(np.array([[1.0, 0.0]]), np.zeros((1, 2)), np.eye(2)[None] * 0.25)
     assert d2.shape == (1, 1) and d2[0, 0] == pytest.approx(4.0)
 

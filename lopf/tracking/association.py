@@ -19,9 +19,12 @@ def mahalanobis2(z: np.ndarray, zp: np.ndarray, S: np.ndarray) -> np.ndarray:
     return np.einsum("tdi,tij,tdj->td", d, Si, d)
 
 
-def assign(cost: np.ndarray, allowed: np.ndarray) -> list[tuple[int, int]]:
+def assign(cost: np.ndarray, allowed: np.ndarray, miss: float | None = None) -> list[tuple[int, int]]:
     """Pairs (row, column) of the cheapest assignment using only allowed entries; rows and columns may stay
-    unassigned."""
+    unassigned. With `miss`, leaving a row or a column unassigned costs that much, so a pair is made only where
+    it beats leaving both alone (a track does not take a far detection that another track explains better,
+    just because a fragment nearby keeps the other busy); without it, as many allowed pairs as possible are
+    made."""
     if cost.size == 0 or not allowed.any():
         return []
     rows = np.flatnonzero(allowed.any(axis=1))
@@ -29,7 +32,19 @@ def assign(cost: np.ndarray, allowed: np.ndarray) -> list[tuple[int, int]]:
     sub, ok = cost[np.ix_(rows, cols)], allowed[np.ix_(rows, cols)]
     # forbidden pairs cost more than any set of allowed ones: they are chosen only where nothing else is left,
     # and dropped afterwards
-    big = (np.abs(sub[ok]).sum() + 1.0) * 2
-    r, c = linear_sum_assignment(np.where(ok, sub, big))
+    big = (np.abs(sub[ok]).sum() + 1.0) * 2 + (0.0 if miss is None else 2 * miss * (len(rows) + len(cols)))
+    m = np.where(ok, sub, big)
+    if miss is not None:  # a dummy column per row and a dummy row per column, the dummies paired at no cost
+        nr, nc = m.shape
+        full = np.full((nr + nc, nc + nr), big)
+        full[:nr, :nc] = m
+        full[np.arange(nr), nc + np.arange(nr)] = miss
+        full[nr + np.arange(nc), np.arange(nc)] = miss
+        full[nr:, nc:] = 0.0
+        r, c = linear_sum_assignment(full)
+        real = (r < nr) & (c < nc)
+        r, c = r[real], c[real]
+    else:
+        r, c = linear_sum_assignment(m)
     keep = ok[r, c]
     return list(zip(rows[r[keep]].tolist(), cols[c[keep]].tolist(), strict=True))

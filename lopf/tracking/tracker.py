@@ -144,11 +144,16 @@ class Tracker:
         cost = mahalanobis2(z, zp, S)
         dist = np.linalg.norm(z[None] - zp[:, None], axis=2)
         allowed = (cost < chi2) & (dist < self.cfg.max_gate_m) & np.asarray(eligible)[:, None]
+        if self.cfg.own_chi2 > 0:  # a detection that one confirmed track explains well, and no other, is its own
+            confirmed = np.array([t.state == TrackState.CONFIRMED for t in self.tracks])
+            near = (cost < self.cfg.own_chi2) & allowed
+            owned = (near & confirmed[:, None]).sum(axis=0) == 1
+            allowed &= ~owned[None, :] | (near & confirmed[:, None])
         apps = [o.appearance for o in obs]
         app = np.array(apps) if all(a is not None for a in apps) else None
         app_cost = self.bank.appearance_cost(app) if app is not None else None
         total = cost if app_cost is None else cost + self.cfg.appearance_weight * app_cost
-        pairs = assign(total, allowed)
+        pairs = assign(total, allowed, chi2 / 2)  # a pair beats two misses only within the gate
         if not pairs:
             return {}
         rows = np.array([r for r, _ in pairs])
