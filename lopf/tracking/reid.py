@@ -43,13 +43,18 @@ def cue_vector(d: Detection) -> np.ndarray:
     band is unseen, the other's value or the cluster's overall level)."""
     l, w, h = (float(v) for v in d.size_m)
     top = d.top_m if np.isfinite(d.top_m) else h
-    prof = np.full(2, np.nan) if d.intensity_profile is None else np.asarray(d.intensity_profile, float)
-    if np.isnan(prof).all():
+    legs, torso = (np.nan, np.nan) if d.intensity_profile is None else (float(v) for v in d.intensity_profile)
+    if np.isnan(legs) and np.isnan(torso):
         hist = d.intensity_hist if d.intensity_hist is not None else np.full(8, 1 / 8)
-        mids = np.array([2.5, 7.5, 15, 27.5, 42.5, 62.5, 87.5, 150.0])
-        prof = np.full(2, float(hist @ mids))
-    prof = np.where(np.isnan(prof), np.nanmean(prof), prof)
-    return np.array([top, h, max(l, w), min(l, w), prof[0], prof[1]])
+        legs = torso = float(hist @ _BAND_MIDS)
+    elif np.isnan(legs):
+        legs = torso
+    elif np.isnan(torso):
+        torso = legs
+    return np.array([top, h, max(l, w), min(l, w), legs, torso])
+
+
+_BAND_MIDS = np.array([2.5, 7.5, 15, 27.5, 42.5, 62.5, 87.5, 150.0])  # mean intensity of each band
 
 
 def reid_vector(d: Detection) -> np.ndarray:
