@@ -92,6 +92,12 @@ def fit_model(pos: np.ndarray, neg: np.ndarray, weights: np.ndarray, C: float, c
     return ReidModel(svm, mean, scale, len(pos), len(neg))
 
 
+def _warm_up() -> None:
+    from sklearn.svm import SVC
+
+    SVC(kernel="rbf").fit(np.array([[0.0], [1.0], [0.1], [0.9]]), [0, 1, 0, 1])
+
+
 class Reidentifier:
     def __init__(self, cfg, negatives_path: Path | None = None):
         self.cfg = cfg
@@ -101,6 +107,11 @@ class Reidentifier:
         self.model: ReidModel | None = None
         self._pending: tuple[Future, int] | None = None  # (training, activation stamp)
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lopf-reid") if cfg.background else None
+        # the first fit in a process pays for importing scikit-learn (0.5-2 s): pay it now, not in a retraining
+        if self._pool is not None:
+            self._pool.submit(_warm_up)
+        else:
+            _warm_up()
         self._last_train_ns: int | None = None
         self._last_sample_ns: int | None = None
         self._seen_people: set[int] = set()
