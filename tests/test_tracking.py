@@ -84,6 +84,9 @@ def test_assignment_is_optimal_not_greedy():
     allowed = np.array([[True, False], [True, True]])
     assert sorted(assign(cost, allowed)) == [(0, 0), (1, 1)]
     assert assign(cost, allowed, miss=4.6) == [(1, 0)]
+    # a lone pair is made only where it beats two misses
+    assert assign(np.array([[3.0]]), np.array([[True]]), miss=1.0) == []
+    assert assign(np.array([[1.5]]), np.array([[True]]), miss=1.0) == [(0, 0)]
     d2 = mahalanobis2(np.array([[1.0, 0.0]]), np.zeros((1, 2)), np.eye(2)[None] * 0.25)
     assert d2.shape == (1, 1) and d2[0, 0] == pytest.approx(4.0)
 

@@ -27,9 +27,15 @@ def assign(cost: np.ndarray, allowed: np.ndarray, miss: float | None = None) -> 
     made."""
     if cost.size == 0 or not allowed.any():
         return []
-    rows = np.flatnonzero(allowed.any(axis=1))
-    cols = np.flatnonzero(allowed.any(axis=0))
-    sub, ok = cost[np.ix_(rows, cols)], allowed[np.ix_(rows, cols)]
+    per_row, per_col = allowed.sum(axis=1), allowed.sum(axis=0)
+    if per_row.max() == 1 and per_col.max() == 1:  # no two pairs compete: each allowed pair is the answer
+        r, c = np.nonzero(allowed)
+        if miss is not None:
+            worth = cost[r, c] < 2 * miss
+            r, c = r[worth], c[worth]
+        return list(zip(r.tolist(), c.tolist(), strict=True))
+    rows, cols = np.flatnonzero(per_row), np.flatnonzero(per_col)
+    sub, ok = cost[rows][:, cols], allowed[rows][:, cols]
     # forbidden pairs cost more than any set of allowed ones: they are chosen only where nothing else is left,
     # and dropped afterwards
     big = (np.abs(sub[ok]).sum() + 1.0) * 2 + (0.0 if miss is None else 2 * miss * (len(rows) + len(cols)))

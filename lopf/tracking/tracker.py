@@ -142,7 +142,8 @@ class Tracker:
         zp, S = self.bank.gating()
         z = np.array([o.xy for o in obs])
         cost = mahalanobis2(z, zp, S)
-        dist = np.linalg.norm(z[None] - zp[:, None], axis=2)
+        diff = z[None] - zp[:, None]
+        dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
         allowed = (cost < chi2) & (dist < self.cfg.max_gate_m) & np.asarray(eligible)[:, None]
         if self.cfg.own_chi2 > 0:  # a detection that one confirmed track explains well, and no other, is its own
             confirmed = np.array([t.state == TrackState.CONFIRMED for t in self.tracks])
