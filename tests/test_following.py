@@ -106,3 +106,21 @@ def test_closed_loop_robot_follows_the_target():
     assert np.linalg.norm(np.array(sim.robot.xy_yaw(12.0)[:2]) - start) > 1.0, "the robot did not move"
     assert stats["min_distance_target_m"] > 0.8
     assert stats["following_error_rms_m"] < 0.5
+
+
+def test_closed_loop_with_a_fixed_latency_repeats_exactly():
+    """The command acts a fixed time after its sweep, not after what this machine took: two runs are the same."""
+    runs = []
+    for _ in range(2):
+        sim = closed_loop_sim(make_scenario("crossing", seed=32, frames=50))
+        follower = Follower.from_config(load_config(None, {"odometry": {"mode": "truth"}}))
+        commands = []
+        try:
+            run_closed_loop(
+                sim, follower, 50, lambda f, rec, r, out=commands: out.append((r.command.v_mps, r.command.w_radps))
+            )
+        finally:
+            follower.close()
+        runs.append((commands, sim.robot.xy_yaw(5.0)))
+    assert runs[0] == runs[1]
+    assert any(v != 0.0 for v, _ in runs[0][0]), "the robot never moved"
