@@ -129,9 +129,9 @@ def test_garbage_does_not_stop_it_and_the_watchdog_stops_the_robot(tmp_path: Pat
 
 
 def test_a_simulated_person_stream_makes_the_live_robot_follow(tmp_path: Path):
-    """A simulated VLP-16 stream of a person walking ahead of the robot, as packets: lopf live picks the target
-    and sends following commands."""
-    pcap = record(make_scenario("standing", seed=8, frames=60), tmp_path / "sim", "pcap")
+    """A simulated VLP-16 stream of a person walking ahead of the robot (others cross), as packets: lopf live
+    picks the target and sends following commands that drive the robot forward."""
+    pcap = record(make_scenario("crossing", seed=8, frames=60), tmp_path / "sim", "pcap")
     listener = CommandListener()
     run, t, out, port, folder = start_live(tmp_path, listener.port, duration=7.5)
     try:
@@ -142,7 +142,7 @@ def test_a_simulated_person_stream_makes_the_live_robot_follow(tmp_path: Path):
     cmds = [c for _, c in listener.commands]
     tracking = [c for c in cmds if c["state"] in ("tracking", "reacquired")]
     assert len(tracking) > 20 and all(c["target_id"] is not None for c in tracking)
-    assert any(c["reason"] == "following" and c["v_mps"] > 0.1 for c in tracking)
+    assert sum(c["reason"] == "following" and c["v_mps"] > 0.1 for c in tracking) > 10
     target = read_csv(folder / "target.csv")
     assert sum(r["state"] == "tracking" for r in target) > 20
 
