@@ -1,0 +1,77 @@
+"""KISS-ICP against the simulator's poses: the xy error of the sensor's position (RMS, max, at the end) over a
+scenario, registering all points, only those the detector does not call ground, or those plus a thinned share
+of the ground. Prints markdown (or --json).
+
+    python scripts/odometry_error.py [--scenarios campus-follow,cluttered-3,vibration] [--seeds 2000] [--frames 150]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from lopf.config import LopfConfig
+from lopf.detection.detector import Detector
+from lopf.odometry import Odometry
+from lopf.sim.simulator import Simulation
+from lopf.sim.suite import make_scenario
+
+VARIANTS = {
+    "all points": lambda points, ground: points,
+    "no ground": lambda points, ground: points[~ground],
+    "ground thinned to 1/50": lambda points, ground: points[~ground | (np.arange(len(points)) % 50 == 0)],
+}
+
+
+def errors(scenario: str, seed: int, frames: int) -> dict:
+    sim = Simulation(make_scenario(scenario, seed=seed, frames=frames))
+    frames_ = [sim.frame(i)[0] for i in range(min(frames, sim.spec.frames))]
+    detector = Detector.from_config(LopfConfig(), front_end_only=True)
+    ground = [detector.segment(f.points).ground for f in frames_]
+    start = np.linalg.inv(frames_[0].T_world_sensor)
+    out = {}
+    for name, keep in VARIANTS.items():
+        odometry = Odometry(LopfConfig().odometry.model_copy(update={"mode": "kiss_icp"}))
+        err = []
+        for frame, g in zip(frames_, ground, strict=True):
+            truth, points = frame.T_world_sensor, frame.points
+            frame.T_world_sensor, frame.points = None, keep(points, g)
+            pose = odometry.pose(frame)
+            frame.T_world_sensor, frame.points = truth, points
+            err.append(float(np.linalg.norm((start @ truth)[:2, 3] - pose[:2, 3])))
+        out[name] = {
+            "rms_m": float(np.sqrt(np.mean(np.square(err)))),
+            "max_m": max(err),
+            "end_m": err[-1],
+            "failures": odometry.failures,
+        }
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--scenarios", default="campus-follow,cluttered-3,vibration")
+    ap.add_argument("--seeds", default="2000")
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    rows = []
+    for scenario in args.scenarios.split(","):
+        for seed in (int(s) for s in args.seeds.split(",")):
+            rows.append({"scenario": scenario, "seed": seed, **errors(scenario, seed, args.frames)})
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return
+    print("| scenario | seed | " + " | ".join(f"{v}: RMS / max / end (m), failures" for v in VARIANTS) + " |")
+    print("|---|---|" + "---|" * len(VARIANTS))
+    for r in rows:
+        cells = [
+            f"{r[v]['rms_m']:.2f} / {r[v]['max_m']:.2f} / {r[v]['end_m']:.2f}, {r[v]['failures']}" for v in VARIANTS
+        ]
+        print(f"| {r['scenario']} | {r['seed']} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
