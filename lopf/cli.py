@@ -428,12 +428,22 @@ def eval_suite(
     out: Annotated[Path, typer.Option("--out", "-o", help="Folder under which the results folder is made.")] = Path(
         "results"
     ),
+    jobs: Annotated[
+        int,
+        typer.Option(
+            "--jobs",
+            "-j",
+            min=1,
+            max=64,
+            help="Runs at once, each in its own process (its ms figures then share cores).",
+        ),
+    ] = 1,
 ) -> None:
     """Run the simulated scenario suite for one or more configurations; write eval.md and eval.json.
 
     [dim]Example: lopf eval ours no-reid pf no-odometry --seeds 1000,1001,1002[/dim]
     """
-    from lopf.eval.suite import aggregate, markdown, resolve, run_one
+    from lopf.eval.suite import aggregate, markdown, resolve, run_all
     from lopf.io.results import new_results_dir
     from lopf.sim.suite import SUITE
 
@@ -448,17 +458,8 @@ def eval_suite(
     except ValueError:
         raise typer.BadParameter(f"{seeds!r}: expected integers separated by commas", param_hint="--seeds") from None
     folder = new_results_dir(out, "eval")
-    results: dict = {}
-    raw: dict = {}
-    for name, cfg in cfgs.items():
-        results[name], raw[name] = {}, {}
-        for scenario in chosen:
-            runs = []
-            for seed in seed_list:
-                typer.echo(f"{name}: {scenario} seed {seed}", err=True)
-                runs.append(run_one(cfg, scenario, seed, frames))
-            raw[name][scenario] = runs
-            results[name][scenario] = aggregate(runs)
+    raw = run_all(cfgs, chosen, seed_list, frames, jobs, log=lambda m: typer.echo(m, err=True))
+    results = {name: {sc: aggregate(runs) for sc, runs in by_scenario.items()} for name, by_scenario in raw.items()}
     text = markdown(results, seed_list)
     (folder / "eval.md").write_text(text)
     (folder / "eval.json").write_text(

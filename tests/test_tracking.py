@@ -348,6 +348,15 @@ def test_eval_writes_the_comparison_tables(tmp_path):
     assert runs[0]["frames"] == 25 and 0 <= runs[0]["tt"] <= 1 and runs[0]["track_target_ms_p50"] > 0
     bad = run_lopf("eval", "nonsense", "--out", tmp_path, check=False)
     assert bad.returncode == 2 and "not a built-in configuration" in bad.stderr
+    # the same runs in two processes at once give the same metrics (only the timings differ)
+    par = tmp_path / "par"
+    run_lopf("eval", "truth-poses", "no-reid", "-s", "standing", "--seeds", "21", "-n", 25, "--out", par, "-j", 2)
+    both = json.loads((next(par.iterdir()) / "eval.json").read_text())["runs"]
+    serial = json.loads((folder / "eval.json").read_text())["runs"]
+    timing = ("ms_p50", "ms_p95", "track_target_ms_p50", "odometry_ms_p50", "reid_train_ms")
+    for name in ("truth-poses", "no-reid"):
+        a, b = serial[name]["standing"][0], both[name]["standing"][0]
+        assert {k: v for k, v in a.items() if k not in timing} == {k: v for k, v in b.items() if k not in timing}
 
 
 def test_run_writes_tracks_and_target_and_flags_labels_of_other_frames(tmp_path):

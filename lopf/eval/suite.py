@@ -87,6 +87,33 @@ def run_one(cfg: LopfConfig, scenario: str, seed: int, frames: int | None = None
     return out
 
 
+def run_all(cfgs: dict, scenarios: list[str], seeds: list[int], frames: int | None = None, jobs: int = 1, log=None):
+    """{config: {scenario: [run_one per seed]}}. With jobs > 1 the runs go to that many processes at once; each
+    run is deterministic, so only the timings differ from running them one after another (they share cores)."""
+    plan = [(name, scenario, seed) for name in cfgs for scenario in scenarios for seed in seeds]
+    if jobs <= 1:
+        done = []
+        for name, scenario, seed in plan:
+            if log:
+                log(f"{name}: {scenario} seed {seed}")
+            done.append(run_one(cfgs[name], scenario, seed, frames))
+    else:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(run_one, cfgs[name], scenario, seed, frames) for name, scenario, seed in plan]
+            done = []
+            for (name, scenario, seed), future in zip(plan, futures, strict=True):
+                done.append(future.result())
+                if log:
+                    log(f"{name}: {scenario} seed {seed} done")
+    raw: dict = {name: {scenario: [] for scenario in scenarios} for name in cfgs}
+    for (name, scenario, _), result in zip(plan, done, strict=True):
+        raw[name][scenario].append(result)
+    return raw
+
+
 COLUMNS = [
     ("tt", "TT", "{:.3f}"),
     ("ids", "IDS", "{}"),
