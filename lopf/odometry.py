@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lopf.errors import ConfigError
+from lopf.errors import ConfigError, LopfError
 from lopf.types import Frame
 
 log = logging.getLogger(__name__)
@@ -177,6 +177,7 @@ class BackgroundRegistration:
         self._busy = False
         self._last_ns: int | None = None
         self._shm = None  # the points of the frame handed over (shared memory)
+        self.inline: Registration | None = None  # when the child cannot be restarted
         self._start(None)
 
     def _start(self, pose: np.ndarray | None) -> None:
@@ -195,7 +196,10 @@ class BackgroundRegistration:
             ready = False
         if not ready:
             self.close()
-            raise RuntimeError("the odometry process did not start (kiss-icp)")
+            raise LopfError(
+                f"the odometry process did not start within {self.READY_S:.0f} s (KISS-ICP); set "
+                "odometry.background: false to register in the frame loop instead"
+            )
         self._busy = False
 
     def _collect(self) -> None:
@@ -213,7 +217,11 @@ class BackgroundRegistration:
         log.warning("the odometry process ended; restarting it from the last pose")
         last = self.registered[-1][1] if self.registered else None
         self.close()
-        self._start(last)
+        try:
+            self._start(last)
+        except LopfError as err:  # the run goes on: registration in the frame loop from here
+            log.warning("%s; registering in the frame loop from now on", err)
+            self.inline = Registration(self.cfg, last)
 
     def _share(self, points: np.ndarray) -> tuple[str, int, bool]:
         """Copy x, y, z, t into the shared buffer (grown when too small): (its name, points, whether t is real)."""
@@ -237,13 +245,16 @@ class BackgroundRegistration:
 
     def wait(self, timeout_s: float = 10.0) -> None:
         """Until the frame handed over last is registered (or timeout_s)."""
-        if self._busy and self._conn.poll(timeout_s):
+        if self.inline is None and self._busy and self._conn.poll(timeout_s):
             self._collect()
 
     def pose(self, frame: Frame) -> np.ndarray:
-        self._collect()
-        if not self._proc.is_alive() and not self._conn.poll():
+        if self.inline is None:
+            self._collect()
+        if self.inline is None and not self._proc.is_alive() and not self._conn.poll():
             self._restart()
+        if self.inline is not None:
+            return self.inline.pose(frame)
         if self._last_ns is None or frame.stamp_ns > self._last_ns:
             self._last_ns = frame.stamp_ns
             if self._busy:
@@ -259,7 +270,7 @@ class BackgroundRegistration:
     @property
     def failures(self) -> int:
         """Failed frames in the child, and restarts of it."""
-        return self.restarts + self._child_failures
+        return self.restarts + self._child_failures + (self.inline.failures if self.inline else 0)
 
     def predict(self, stamp_ns: int) -> np.ndarray:
         """The last registered pose carried on to stamp_ns by the last registered motion."""

@@ -285,6 +285,14 @@ def test_odometry_in_its_own_process_predicts_and_survives_its_death():
         assert reg.restarts == 1 and odo.failures >= 1 and reg._proc.is_alive()
         assert reg.skipped == 0  # each frame was registered before the next came
         assert max(err) < 0.4 and np.median(err) < 0.2, np.round(err, 2)
+        # a process that cannot be started again: registration goes on in the frame loop
+        reg._proc.kill()
+        reg._proc.join()
+        reg.READY_S = 0.0
+        frame, _ = sim.frame(25)
+        frame.T_world_sensor = None
+        pose = odo.pose(frame)
+        assert reg.inline is not None and reg.restarts == 2 and np.isfinite(pose).all()
     finally:
         odo.close()
     assert not reg._proc.is_alive()
