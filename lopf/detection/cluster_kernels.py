@@ -13,48 +13,24 @@ from numba import njit
 def box_stats(xyz, lab, k):
     """For labels 0..k-1: count, mean (k, 3), yaw of the main horizontal direction, min / max of the points
     in the box frame (along yaw, across it, z), and the RMS distance from the main horizontal line."""
-    n = len(lab)
-    cnt = np.zeros(k, dtype=np.int64)
-    mean = np.zeros((k, 3))
-    for i in range(n):
-        c = lab[i]
-        cnt[c] += 1
-        for a in range(3):
-            mean[c, a] += xyz[i, a]
-    for c in range(k):
-        if cnt[c]:
-            for a in range(3):
-                mean[c, a] /= cnt[c]
-    sxx = np.zeros(k)
-    syy = np.zeros(k)
-    sxy = np.zeros(k)
-    for i in range(n):
-        c = lab[i]
-        dx, dy = xyz[i, 0] - mean[c, 0], xyz[i, 1] - mean[c, 1]
-        sxx[c] += dx * dx
-        syy[c] += dy * dy
-        sxy[c] += dx * dy
+    cnt, _, mean, cov, box_lo, box_hi = moments(xyz, lab, k)
     yaw = np.empty(k)
-    cy = np.empty(k)
-    sy = np.empty(k)
     thick = np.zeros(k)
     for c in range(k):
-        yaw[c] = 0.5 * np.arctan2(2 * sxy[c], sxx[c] - syy[c])
-        cy[c], sy[c] = np.cos(yaw[c]), np.sin(yaw[c])
-        m = max(cnt[c], 1)
-        a, b, ab = sxx[c] / m, syy[c] / m, sxy[c] / m
+        a, b, ab = cov[c, 0, 0], cov[c, 1, 1], cov[c, 0, 1]
+        yaw[c] = 0.5 * np.arctan2(2 * ab, a - b)
         thick[c] = np.sqrt(max((a + b) / 2 - np.sqrt(((a - b) / 2) ** 2 + ab * ab), 0.0))
+    cy, sy = np.cos(yaw), np.sin(yaw)
     lo = np.full((k, 3), np.inf)
     hi = np.full((k, 3), -np.inf)
-    for i in range(n):
+    lo[:, 2], hi[:, 2] = box_lo[:, 2], box_hi[:, 2]
+    for i in range(len(lab)):
         c = lab[i]
         dx, dy = xyz[i, 0] - mean[c, 0], xyz[i, 1] - mean[c, 1]
         u = cy[c] * dx + sy[c] * dy
         v = -sy[c] * dx + cy[c] * dy
-        z = xyz[i, 2]
         lo[c, 0], hi[c, 0] = min(lo[c, 0], u), max(hi[c, 0], u)
         lo[c, 1], hi[c, 1] = min(lo[c, 1], v), max(hi[c, 1], v)
-        lo[c, 2], hi[c, 2] = min(lo[c, 2], z), max(hi[c, 2], z)
     return cnt, mean, yaw, lo, hi, thick
 
 

@@ -36,6 +36,7 @@ N_SHAPE = 399  # f3 (98), f4 (45), f5 (256)
 
 
 N_CUES = 6
+_BAND_MIDS = np.array([2.5, 7.5, 15, 27.5, 42.5, 62.5, 87.5, 150.0])  # a typical intensity of each band
 
 
 def cue_vector(d: Detection) -> np.ndarray:
@@ -52,9 +53,6 @@ def cue_vector(d: Detection) -> np.ndarray:
     elif np.isnan(torso):
         torso = legs
     return np.array([top, h, max(l, w), min(l, w), legs, torso])
-
-
-_BAND_MIDS = np.array([2.5, 7.5, 15, 27.5, 42.5, 62.5, 87.5, 150.0])  # mean intensity of each band
 
 
 def reid_vector(d: Detection) -> np.ndarray:

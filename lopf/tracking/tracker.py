@@ -147,9 +147,8 @@ class Tracker:
         allowed = (cost < chi2) & (dist < self.cfg.max_gate_m) & np.asarray(eligible)[:, None]
         if self.cfg.own_chi2 > 0:  # a detection that one confirmed track explains well, and no other, is its own
             confirmed = np.array([t.state == TrackState.CONFIRMED for t in self.tracks])
-            near = (cost < self.cfg.own_chi2) & allowed
-            owned = (near & confirmed[:, None]).sum(axis=0) == 1
-            allowed &= ~owned[None, :] | (near & confirmed[:, None])
+            near = (cost < self.cfg.own_chi2) & allowed & confirmed[:, None]
+            allowed &= ~(near.sum(axis=0) == 1)[None, :] | near
         apps = [o.appearance for o in obs]
         app = np.array(apps) if all(a is not None for a in apps) else None
         app_cost = self.bank.appearance_cost(app) if app is not None else None
