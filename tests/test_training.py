@@ -19,7 +19,7 @@ from lopf.sim.suite import make_scenario
 from training.baseline import kidono_features, train_svm
 from training.build import build
 from training.config import TrainingConfig
-from training.dataset import VLP16_BEAMS, Augmenter, ClusterSet, decimate_to_vlp16, frame_clusters
+from training.dataset import VLP16_BEAMS, Augmenter, ClusterSet, decimate_to_vlp16, farther_view, frame_clusters
 from training.train import split_by_group, train
 
 
@@ -78,6 +78,36 @@ def test_svm_baseline_on_the_same_splits(small_set: ClusterSet):
     assert f.shape == (len(small_set), 61) and np.isfinite(f).all()
     _, report = train_svm(small_set, split_by_group(small_set, 0.2, 0.2, 0))
     assert report["accuracy"] > 0.6 and report["n"] > 0
+
+
+def test_dataset_keeps_each_points_beam(small_set: ClusterSet):
+    assert small_set.ring.shape == (len(small_set.points),)
+    assert small_set.ring.min() >= 0 and small_set.ring.max() <= 63  # simulated frames all carry rings
+
+
+def test_a_cluster_moved_farther_keeps_the_beams_that_would_reach_it():
+    """A VLP-16 person at 3-5 m moved twice as far: about half its rings (those whose elevation is twice
+    tan(beam)) and a quarter of its points; without rings, one point in f at random."""
+    frame, _ = Simulation(make_scenario("crossing", seed=3, frames=60)).frame(50)
+    detector = Detector.from_config(LopfConfig(), front_end_only=True)
+    cs = frame_clusters(detector, frame.points, "instances", group=0)
+    rng = np.random.default_rng(0)
+    people = np.flatnonzero((cs.y == 1) & (cs.range_m > 3) & (cs.range_m < 5))
+    assert len(people) >= 2
+    for i in people:
+        a, b = cs.offsets[i], cs.offsets[i + 1]
+        xyz, ring = cs.points[a:b].astype(np.float64), cs.ring[a:b]
+        keep = farther_view(xyz, ring, 2.0, rng)
+        n_rings, kept_rings = len(np.unique(ring)), len(np.unique(ring[keep]))
+        assert abs(kept_rings - n_rings / 2) <= 1.5
+        assert 0.12 < keep.sum() / len(xyz) < 0.4
+        slope = xyz[keep, 2] / np.hypot(xyz[keep, 0], xyz[keep, 1])
+        beam = np.tan(np.radians(VLP16_BEAMS)) * 2.0
+        assert np.all(np.abs(slope[:, None] - beam[None, :]).min(axis=1) < np.tan(np.radians(2.0)))
+        no_rings = farther_view(xyz, np.full(len(xyz), -1, np.int16), 2.0, rng)
+        assert 0.35 < no_rings.mean() < 0.65
+    q, v, g = Augmenter(rng)(cs.points[a:b], cs.intensity[a:b], cs.ring[a:b])
+    assert len(q) == len(v) == len(g) >= 5
 
 
 def test_denser_sensors_thin_to_sixteen_beams():

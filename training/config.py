@@ -39,6 +39,9 @@ class TrainConfig(Strict):
     epochs: int = Field(1000, ge=1, description="at most (the paper's setting); early stopping ends sooner")
     patience: int = Field(25, ge=1, description="epochs without a better validation loss before stopping")
     batch: int = Field(256, ge=1)
+    augment: float = Field(
+        0.5, ge=0, le=1, description="share of the training clusters replaced every epoch by a fresh augmented copy"
+    )
     lr: float = 1e-3
     betas: tuple[float, float] = (0.9, 0.99)
     eps: float = 1e-8

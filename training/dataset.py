@@ -34,6 +34,11 @@ class ClusterSet:
     kind: np.ndarray  # (n,) class of most of its points ("person", "wall", ...; "" when unknown)
     augmented: np.ndarray  # (n,) bool
     meta: dict = field(default_factory=dict)
+    ring: np.ndarray | None = None  # (P,) int16 beam of each point, -1 where the recording has none
+
+    def __post_init__(self):
+        if self.ring is None:
+            self.ring = np.full(len(self.points), -1, np.int16)
 
     def __len__(self) -> int:
         return len(self.y)
@@ -60,6 +65,7 @@ class ClusterSet:
             np.concatenate([[0], np.cumsum(counts)]),
             *(getattr(self, f)[idx] for f in PER_CLUSTER),
             meta=self.meta,
+            ring=self.ring[take],
         )
 
     @staticmethod
@@ -78,6 +84,7 @@ class ClusterSet:
             np.concatenate(offsets),
             *(np.concatenate([getattr(s, f) for s in sets]) for f in PER_CLUSTER),
             meta=sets[0].meta,
+            ring=np.concatenate([s.ring for s in sets]),
         )
 
     def save(self, path: Path) -> None:
@@ -87,6 +94,7 @@ class ClusterSet:
             points=self.points,
             intensity=self.intensity,
             offsets=self.offsets,
+            ring=self.ring,
             **{f: getattr(self, f) for f in PER_CLUSTER},
             meta=np.array(repr(self.meta)),
         )
@@ -102,6 +110,7 @@ class ClusterSet:
                 z["offsets"],
                 *(z[f] for f in PER_CLUSTER),
                 meta=ast.literal_eval(str(z["meta"])),
+                ring=z["ring"] if "ring" in z.files else None,
             )
 
 
@@ -194,27 +203,54 @@ def cluster_labels_by_boxes(xyz: np.ndarray, labels: np.ndarray, k: int, boxes, 
 
 
 class Augmenter:
-    """Copies of a cluster as the sensor might have seen it otherwise: turned about the sensor's z axis,
-    points dropped, thinned as if farther away, jittered."""
+    """Copies of a cluster as the sensor might have seen it otherwise: turned about the sensor's z axis, moved
+    farther along the line of sight, points dropped, jittered.
 
-    def __init__(self, rng: np.random.Generator, dropout=(0.0, 0.3), farther=(1.0, 1.8), noise_m=0.01):
+    Moved `f` times farther, a VLP-16 sees the cluster as it is seen: with the beams whose elevation ``e``
+    satisfy tan e = tan(e_j) / f for its own beams e_j, and with points f times sparser along each beam. So of the
+    cluster's own rings, each of the sensor's beams keeps the one nearest to it (when one lies within half the
+    rings' spacing) and every ring keeps one point in f; a cluster without rings is thinned at random.
+    """
+
+    def __init__(self, rng: np.random.Generator, dropout=(0.0, 0.3), farther=(1.0, 2.2), noise_m=0.01):
         self.rng, self.dropout, self.farther, self.noise = rng, dropout, farther, noise_m
 
-    def __call__(self, xyz: np.ndarray, intensity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def __call__(
+        self, xyz: np.ndarray, intensity: np.ndarray, ring: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         rng = self.rng
+        ring = np.full(len(xyz), -1, np.int16) if ring is None else ring
         a = rng.uniform(-np.pi, np.pi)
         c, s = np.cos(a), np.sin(a)
         p = xyz @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
         keep = np.ones(len(p), dtype=bool)
         f = rng.uniform(*self.farther)
-        if f > 1.0:  # push away along the line of sight; the horizontal spacing grows with range
-            p[:, :2] += p[:, :2].mean(axis=0) * (f - 1.0)
-            thin = rng.random(len(p)) < 1.0 / f
-            keep = thin if thin.sum() >= 5 else keep
+        if f > 1.0:
+            thin = farther_view(p, ring, f, rng)
+            if thin.sum() >= 5:
+                keep = thin
+                p[:, :2] += p[:, :2].mean(axis=0) * (f - 1.0)  # the horizontal spacing grows with range
         drop = keep & (rng.random(len(p)) >= rng.uniform(*self.dropout))
         keep = drop if drop.sum() >= 5 else keep
         p = p[keep]
-        return p + rng.normal(0.0, self.noise, p.shape), intensity[keep]
+        return p + rng.normal(0.0, self.noise, p.shape), intensity[keep], ring[keep]
+
+
+def farther_view(xyz: np.ndarray, ring: np.ndarray, f: float, rng: np.random.Generator) -> np.ndarray:
+    """Which points of a cluster a VLP-16 would still see with the cluster `f` times farther (see Augmenter)."""
+    along = rng.random(len(xyz)) < 1.0 / f
+    if len(xyz) == 0 or np.any(ring < 0):
+        return along
+    slope = xyz[:, 2] / np.maximum(np.hypot(xyz[:, 0], xyz[:, 1]), 1e-6)  # tan of each point's elevation
+    rings, inverse = np.unique(ring, return_inverse=True)
+    own = np.array([np.median(slope[inverse == k]) for k in range(len(rings))])  # sorted by ring: by elevation
+    spacing = np.median(np.diff(own)) if len(own) > 1 else np.tan(np.radians(2.0))
+    wanted = np.tan(np.radians(VLP16_BEAMS)) * f  # own slopes that the beams reach from f times farther
+    nearest = np.abs(own[None, :] - wanted[:, None]).argmin(axis=1)
+    close = np.abs(own[nearest] - wanted) < max(spacing, 1e-4) / 2
+    kept_rings = np.zeros(len(rings), dtype=bool)
+    kept_rings[nearest[close]] = True
+    return along & kept_rings[inverse]
 
 
 def frame_clusters(
@@ -233,19 +269,23 @@ def frame_clusters(
     order = order[seg.labels[order] >= 0]
     starts = np.searchsorted(seg.labels[order], np.arange(k + 1))
     inten = points["intensity"][seg.index] if "intensity" in points.dtype.names else np.zeros(len(seg.index))
-    clouds, values, ys, kinds, aug = [], [], [], [], []
+    beam = points["ring"][seg.index].astype(np.int16) if "ring" in points.dtype.names else None
+    beam = np.full(len(seg.index), -1, np.int16) if beam is None else beam
+    clouds, values, rings, ys, kinds, aug = [], [], [], [], [], []
     for c in range(k):
         members = order[starts[c] : starts[c + 1]]
-        pts, val = seg.xyz[members], inten[members].astype(np.float32)
+        pts, val, rg = seg.xyz[members], inten[members].astype(np.float32), beam[members]
         clouds.append(pts)
         values.append(val)
+        rings.append(rg)
         ys.append(y[c])
         kinds.append(kind[c])
         aug.append(False)
         for _ in range(copies if augmenter is not None else 0):
-            q, v = augmenter(pts, val)
+            q, v, g = augmenter(pts, val, rg)
             clouds.append(q)
             values.append(v)
+            rings.append(g)
             ys.append(y[c])
             kinds.append(kind[c])
             aug.append(True)
@@ -261,4 +301,5 @@ def frame_clusters(
         group=np.full(len(clouds), group, np.int64),
         kind=np.asarray(kinds, str),
         augmented=np.asarray(aug, bool),
+        ring=np.concatenate(rings).astype(np.int16),
     )

@@ -18,7 +18,7 @@ import numpy as np
 
 from lopf.detection.features import FeatureSpec
 from training.config import TrainConfig, load
-from training.dataset import ClusterSet
+from training.dataset import Augmenter, ClusterSet
 
 RANGE_BANDS = ((0, 5), (5, 10), (10, 15), (15, 25))
 
@@ -117,13 +117,21 @@ def train(data: ClusterSet, cfg: TrainConfig, log=print) -> tuple:
 
     xv2, xv3, yv = tensors(split.val)
     rng = np.random.default_rng(cfg.seed)
+    augmenter = Augmenter(np.random.default_rng([cfg.seed, 1]))
     best, best_loss, stale, history, converged = None, np.inf, 0, [], None
     for epoch in range(1, cfg.epochs + 1):
         net.train()
         order = rng.permutation(split.train)
+        e2, e3 = x2d_std[order], f5[order]
+        fresh = np.flatnonzero(rng.random(len(order)) < cfg.augment)
+        if len(fresh):  # this epoch's augmented copies in place of some clusters
+            a2, e3[fresh] = augmented_features(data, order[fresh], augmenter, spec)
+            e2[fresh] = standardise(a2, norm)
+        ye = cls[order]
         correct = 0
         for i in range(0, len(order), cfg.batch):
-            b2, b3, by = tensors(order[i : i + cfg.batch])
+            sl = slice(i, i + cfg.batch)
+            b2, b3, by = torch.from_numpy(e2[sl]), torch.from_numpy(e3[sl][:, None]), torch.from_numpy(ye[sl])
             opt.zero_grad()
             logits = net(b2, b3)
             loss = torch.nn.functional.cross_entropy(logits, by, weight=weight)
@@ -160,6 +168,20 @@ def train(data: ClusterSet, cfg: TrainConfig, log=print) -> tuple:
         history=history,
     )
     return clf, report
+
+
+def augmented_features(data: ClusterSet, idx: np.ndarray, augmenter: Augmenter, spec: FeatureSpec) -> tuple:
+    """(x2d with f1, f2 raw, f5) of a fresh augmented copy of each of the clusters `idx`."""
+    from lopf.detection.features import compute_features
+
+    clouds = []
+    for i in idx:
+        a, b = data.offsets[i], data.offsets[i + 1]
+        clouds.append(augmenter(data.points[a:b], data.intensity[a:b], data.ring[a:b])[0])
+    counts = np.array([len(c) for c in clouds])
+    labels = np.repeat(np.arange(len(clouds)), counts)
+    f = compute_features(np.concatenate(clouds).astype(np.float64), labels, len(clouds), spec)
+    return f.flat_2d().astype(np.float32), f.f5.astype(np.float32)
 
 
 def evaluate(clf, x2d: np.ndarray, f5: np.ndarray, data: ClusterSet, idx: np.ndarray) -> dict:
