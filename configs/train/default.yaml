@@ -19,6 +19,7 @@ train:
   epochs: 1000                # the paper's; early stopping ends far sooner
   patience: 12
   batch: 256
+  augment: 0.0                # the shipped checkpoint: the stored copies only (0.5: fresh copies every epoch)
   lr: 0.001
   betas: [0.9, 0.99]
   eps: 1.0e-8
