@@ -48,8 +48,7 @@ class ClusterSet:
 
     def features(self, spec: FeatureSpec) -> tuple[np.ndarray, np.ndarray]:
         """(x2d (n, 145) with f1, f2 raw, f5 (n, X, Y, Z)) float32."""
-        f = compute_features(self.points.astype(np.float64), self.labels(), len(self), spec)
-        return f.flat_2d().astype(np.float32), f.f5.astype(np.float32)
+        return cloud_features(self.points, np.diff(self.offsets), spec)
 
     def subset(self, mask: np.ndarray) -> ClusterSet:
         idx = np.flatnonzero(mask)
@@ -112,6 +111,13 @@ class ClusterSet:
                 meta=ast.literal_eval(str(z["meta"])),
                 ring=z["ring"] if "ring" in z.files else None,
             )
+
+
+def cloud_features(points: np.ndarray, counts: np.ndarray, spec: FeatureSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(x2d with f1, f2 raw, f5) float32 of clusters concatenated in `points`, `counts` points each."""
+    labels = np.repeat(np.arange(len(counts)), counts)
+    f = compute_features(np.asarray(points, np.float64), labels, len(counts), spec)
+    return f.flat_2d().astype(np.float32), f.f5.astype(np.float32)
 
 
 PER_CLUSTER = ("y", "range_m", "height_m", "group", "kind", "augmented")
@@ -269,8 +275,8 @@ def frame_clusters(
     order = order[seg.labels[order] >= 0]
     starts = np.searchsorted(seg.labels[order], np.arange(k + 1))
     inten = points["intensity"][seg.index] if "intensity" in points.dtype.names else np.zeros(len(seg.index))
-    beam = points["ring"][seg.index].astype(np.int16) if "ring" in points.dtype.names else None
-    beam = np.full(len(seg.index), -1, np.int16) if beam is None else beam
+    has_ring = "ring" in points.dtype.names
+    beam = points["ring"][seg.index].astype(np.int16) if has_ring else np.full(len(seg.index), -1, np.int16)
     clouds, values, rings, ys, kinds, aug = [], [], [], [], [], []
     for c in range(k):
         members = order[starts[c] : starts[c + 1]]

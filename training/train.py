@@ -18,7 +18,7 @@ import numpy as np
 
 from lopf.detection.features import FeatureSpec
 from training.config import TrainConfig, load
-from training.dataset import Augmenter, ClusterSet
+from training.dataset import Augmenter, ClusterSet, cloud_features
 
 RANGE_BANDS = ((0, 5), (5, 10), (10, 15), (15, 25))
 
@@ -172,16 +172,12 @@ def train(data: ClusterSet, cfg: TrainConfig, log=print) -> tuple:
 
 def augmented_features(data: ClusterSet, idx: np.ndarray, augmenter: Augmenter, spec: FeatureSpec) -> tuple:
     """(x2d with f1, f2 raw, f5) of a fresh augmented copy of each of the clusters `idx`."""
-    from lopf.detection.features import compute_features
-
-    clouds = []
-    for i in idx:
-        a, b = data.offsets[i], data.offsets[i + 1]
-        clouds.append(augmenter(data.points[a:b], data.intensity[a:b], data.ring[a:b])[0])
-    counts = np.array([len(c) for c in clouds])
-    labels = np.repeat(np.arange(len(clouds)), counts)
-    f = compute_features(np.concatenate(clouds).astype(np.float64), labels, len(clouds), spec)
-    return f.flat_2d().astype(np.float32), f.f5.astype(np.float32)
+    o = data.offsets
+    clouds = [
+        augmenter(data.points[o[i] : o[i + 1]], data.intensity[o[i] : o[i + 1]], data.ring[o[i] : o[i + 1]])[0]
+        for i in idx
+    ]
+    return cloud_features(np.concatenate(clouds), np.array([len(c) for c in clouds]), spec)
 
 
 def evaluate(clf, x2d: np.ndarray, f5: np.ndarray, data: ClusterSet, idx: np.ndarray) -> dict:
