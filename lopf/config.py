@@ -145,6 +145,14 @@ class TrackingConfig(Strict):
         le=1,
         description="clusters above this person probability may keep a confirmed track alive (1: never)",
     )
+    fragment_ratio: float = Field(
+        0.25,
+        ge=0,
+        lt=1,
+        description="a detection within fragment_m of one a confirmed track took, with fewer than this share of its "
+        "points, is a piece of that person: it starts no track (0: off)",
+    )
+    fragment_m: float = Field(0.5, gt=0, description="... (the distance between the two centroids)")
     confirm_hits: int = Field(3, ge=1, description="a tentative track is confirmed after this many detections")
     tentative_timeout_s: float = Field(0.3, gt=0, description="a tentative track not seen for this long is removed")
     lost_after_s: float = Field(0.35, gt=0, description="a confirmed track not seen for this long is lost")

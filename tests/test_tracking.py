@@ -95,8 +95,10 @@ def det(x: float, y: float, z: float = 0.9) -> Detection:
     return Detection(np.array([x, y, z]), np.array([0.4, 0.5, 1.7]), 0.0, 0.95, 200)
 
 
-def obs(x: float, y: float) -> Observation:
-    return Observation(np.array([x, y]), 0.9, det(x, y))
+def obs(x: float, y: float, n: int = 200) -> Observation:
+    d = det(x, y)
+    d.n_points = n
+    return Observation(np.array([x, y]), 0.9, d)
 
 
 def tracking_cfg(**over):
@@ -126,6 +128,45 @@ def test_lifecycle_and_people_standing_still(kind: str):
     for k in range(130, 137):
         out = tr.step(ns(k), [], [])
     assert out[0].state == TrackState.LOST
+
+
+def test_weak_clusters_keep_a_confirmed_track_but_do_not_bring_back_a_lost_one():
+    """A person the classifier doubts keeps their track through weak clusters; a lost track, coasting, is not
+    revived by a weak cluster (an object) that its prediction runs into."""
+    tr = Tracker(tracking_cfg())
+    ns = lambda k: int(k * 1e8)  # noqa: E731
+    for k in range(10):  # walks +x at 1 m/s, confirmed
+        out = tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0)], [])
+    for k in range(10, 20):  # doubted for a second: weak clusters only
+        out = tr.step(ns(k), [], [obs(1.0 + 0.1 * k, 0.0)])
+    assert out[0].state == TrackState.CONFIRMED and out[0].position_m[0] == pytest.approx(2.9, abs=0.15)
+    for k in range(20, 25):  # gone: the track coasts and is lost
+        out = tr.step(ns(k), [], [])
+    assert out[0].state == TrackState.LOST
+    x = float(out[0].position_m[0])
+    for k in range(25, 30):  # an object where the coasting track is predicted: weak clusters only
+        out = tr.step(ns(k), [], [obs(x + 0.1 * (k - 24), 0.0)])
+    assert out[0].state == TrackState.LOST
+
+
+def test_a_piece_split_off_a_tracked_person_starts_no_track():
+    """A person's cluster splits (an arm: a tenth of the points, 0.3 m aside): the piece starts no track beside
+    theirs; another person as close, seen whole, does."""
+    tr = Tracker(tracking_cfg())
+    ns = lambda k: int(k * 1e8)  # noqa: E731
+    for k in range(10):  # walks +x at 1 m/s, confirmed
+        out = tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0)], [])
+    for k in range(10, 15):
+        out = tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0), obs(1.0 + 0.1 * k, 0.3, n=20)], [])
+        assert [t.track_id for t in out] == [1]
+    for k in range(15, 20):  # someone else, whole, comes as close
+        out = tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0), obs(1.0 + 0.1 * k, 0.4, n=150)], [])
+    assert [t.track_id for t in out] == [1, 2] and out[1].state == TrackState.CONFIRMED
+    tr = Tracker(tracking_cfg(fragment_ratio=0.0))  # off: the piece is tracked
+    for k in range(10):
+        tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0)], [])
+    out = tr.step(ns(10), [obs(2.0, 0.0), obs(2.0, 0.3, n=20)], [])
+    assert len(out) == 2
 
 
 def test_a_frame_with_50_detections_and_a_gap():

@@ -4,7 +4,9 @@ tentative -> confirmed -> lost -> removed, with ids from the tracker's own count
 
 A confirmed track that no person detection matched may take a weaker cluster (person probability above
 `weak_score`) inside its gate: a person the classifier doubts for a frame, or one standing still against a
-wall, keeps their track; such updates never confirm a track.
+wall, keeps their track; such updates never confirm a track, nor bring a lost one back. A person detection
+that no track took, within `fragment_m` of one a confirmed track took and with under `fragment_ratio` of its
+points, is a piece of that person (an arm split off the body) and starts no track.
 """
 
 from __future__ import annotations
@@ -83,15 +85,15 @@ class Tracker:
         # 1) person detections: one optimal assignment over the gated costs
         matched = self._associate(people, [t.state != TrackState.REMOVED for t in self.tracks], cfg.gate_chi2, stamp_ns)
         unmatched = [j for j in range(len(people)) if j not in matched.values()]
-        # 2) confirmed tracks left over may take a weak cluster inside a tighter gate
+        # 2) confirmed tracks left over may take a weak cluster inside a tighter gate (a lost one may not: coasting,
+        # it would be revived by whatever object its prediction runs into)
         if weak and cfg.weak_score < 1:
-            eligible = [
-                t.state in (TrackState.CONFIRMED, TrackState.LOST) and i not in matched
-                for i, t in enumerate(self.tracks)
-            ]
+            eligible = [t.state == TrackState.CONFIRMED and i not in matched for i, t in enumerate(self.tracks)]
             self._associate(weak, eligible, cfg.weak_gate_chi2, stamp_ns, is_weak=True)
         self.bank.end_frame()
-        # 3) births from the person detections no track took
+        # 3) births from the person detections no track took, but for pieces of a person a confirmed track took
+        # (an arm split off the body: its own track would compete with the person's)
+        unmatched = [j for j in unmatched if not self._fragment(people[j], people, matched)]
         for j in unmatched:
             if len(self.tracks) >= cfg.max_tracks:
                 self.dropped_births += 1
@@ -168,6 +170,20 @@ class Tracker:
                 t.hits += 1
                 t.last_hit_ns = stamp_ns
         return dict(pairs)
+
+    def _fragment(self, o: Observation, people: list[Observation], matched: dict) -> bool:
+        cfg = self.cfg
+        if cfg.fragment_ratio <= 0:
+            return False
+        for r, j in matched.items():
+            body = people[j]
+            if (
+                self.tracks[r].state == TrackState.CONFIRMED
+                and np.linalg.norm(o.xy - body.xy) < cfg.fragment_m
+                and o.detection.n_points < cfg.fragment_ratio * body.detection.n_points
+            ):
+                return True
+        return False
 
     def output(self) -> list[Track]:
         pos, vel, cov = self.bank.position(), self.bank.velocity(), self.bank.covariance()
