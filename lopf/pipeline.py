@@ -116,9 +116,10 @@ class Follower:
         c = clusters.centroid @ T[:3, :3].T + T[:3, 3]
         person = clusters.is_person
         weak = ~person & (clusters.score > self.cfg.tracking.weak_score)
+        pf = self.cfg.tracking.filter == "pf"  # only the particle filter weighs appearance
         out: tuple[list, list] = ([], [])
         for which, mask in ((0, person), (1, weak)):
             for i in np.flatnonzero(mask):
                 d = clusters.detection(i)
-                out[which].append(Observation(c[i, :2], float(c[i, 2]), d, appearance_vector(d)))
+                out[which].append(Observation(c[i, :2], float(c[i, 2]), d, appearance_vector(d) if pf else None))
         return out

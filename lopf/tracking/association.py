@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from lopf.tracking.ukf import inv2
+
 CHI2_2D = {0.95: 5.991, 0.99: 9.210, 0.999: 13.816}  # gates on a squared Mahalanobis distance in 2D
 
 
@@ -15,7 +17,7 @@ def mahalanobis2(z: np.ndarray, zp: np.ndarray, S: np.ndarray) -> np.ndarray:
     if len(zp) == 0 or len(z) == 0:
         return np.zeros((len(zp), len(z)))
     d = z[None, :, :] - zp[:, None, :]
-    Si = np.linalg.inv(S)
+    Si = inv2(S)
     return np.einsum("tdi,tij,tdj->td", d, Si, d)
 
 

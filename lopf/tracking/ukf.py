@@ -126,6 +126,10 @@ class BatchUKF:
             m[:, a] = np.arctan2(self.Wm @ np.sin(s[:, :, a]).T, self.Wm @ np.cos(s[:, :, a]).T)
         return m
 
+    def _cov(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """(T, i, j) sums over the sigma points k of Wc[k] a[t, k, i] b[t, k, j]."""
+        return np.swapaxes(a * self.Wc[None, :, None], 1, 2) @ b
+
     def _residual(self, s: np.ndarray, m: np.ndarray) -> np.ndarray:
         d = s - m[:, None]
         a = self.model.angle
@@ -148,7 +152,7 @@ class BatchUKF:
             Q = np.stack([self.model.Q(float(d)) for d in dt])
         xm = self._mean(sf)
         d = self._residual(sf, xm)
-        Pm = _sym(np.einsum("k,tki,tkj->tij", self.Wc, d, d) + Q)
+        Pm = _sym(self._cov(d, d) + Q)
         return xm, Pm, self.sigmas(xm, Pm)
 
     def innovation(self, xm: np.ndarray, sf: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -156,20 +160,27 @@ class BatchUKF:
         zs = sf[:, :, :2]
         zp = np.einsum("k,tkn->tn", self.Wm, zs)
         dz = zs - zp[:, None]
-        S = np.einsum("k,tki,tkj->tij", self.Wc, dz, dz) + self.R
-        Pxz = np.einsum("k,tki,tkj->tij", self.Wc, self._residual(sf, xm), dz)
+        S = self._cov(dz, dz) + self.R
+        Pxz = self._cov(self._residual(sf, xm), dz)
         return zp, S, Pxz
 
-    def update(self, xm, Pm, sf, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Posterior of the tracks given their measurements z (T, 2)."""
-        zp, S, Pxz = self.innovation(xm, sf)
-        K = Pxz @ np.linalg.inv(S)
+    def update(self, xm, Pm, sf, z: np.ndarray, innovation=None) -> tuple[np.ndarray, np.ndarray]:
+        """Posterior of the tracks given their measurements z (T, 2); `innovation`: theirs, when computed already."""
+        zp, S, Pxz = self.innovation(xm, sf) if innovation is None else innovation
+        K = Pxz @ inv2(S)
         x = xm + np.einsum("tij,tj->ti", K, z - zp)
         a = self.model.angle
         if a is not None:
             x[:, a] = _wrap(x[:, a])
         P = Pm - K @ S @ np.swapaxes(K, 1, 2)
         return x, _sym(P)
+
+
+def inv2(S: np.ndarray) -> np.ndarray:
+    """Inverses of 2 x 2 matrices S (..., 2, 2), in closed form."""
+    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+    out = np.stack([np.stack([d, -b], -1), np.stack([-c, a], -1)], -2)
+    return out / (a * d - b * c)[..., None, None]
 
 
 def _sym(P: np.ndarray) -> np.ndarray:
@@ -198,6 +209,7 @@ class UkfBank:
         self.model, self.init_var = model, init_pos_sigma_m**2
         self.x, self.P = np.zeros((0, model.n)), np.zeros((0, model.n, model.n))
         self._prior: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._innovation: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # of the prior, this frame
 
     def __len__(self) -> int:
         return len(self.x)
@@ -205,25 +217,33 @@ class UkfBank:
     def add(self, xy: np.ndarray, appearance: np.ndarray | None = None) -> None:
         x, P = self.model.initial(xy, self.init_var)
         self.x, self.P = np.vstack([self.x, x[None]]), np.concatenate([self.P, P[None]])
-        self._prior = None
+        self._prior = self._innovation = None
 
     def keep(self, mask: np.ndarray) -> None:
         self.x, self.P = self.x[mask], self.P[mask]
-        self._prior = None
+        self._prior = self._innovation = None
 
     def predict(self, dt: float) -> None:
         if len(self.x):
             xm, Pm, sf = self.ukf.predict(self.x, self.P, dt)
-            self._prior = (xm, Pm, sf)
+            self._prior, self._innovation = (xm, Pm, sf), None
             self.x, self.P = xm, Pm
 
     def gating(self) -> tuple[np.ndarray, np.ndarray]:
         """Predicted positions (T, 2) and innovation covariances (T, 2, 2)."""
         if not len(self.x):
             return np.zeros((0, 2)), np.zeros((0, 2, 2))
-        xm, _, sf = self._prior if self._prior is not None else (self.x, self.P, self.ukf.sigmas(self.x, self.P))
-        zp, S, _ = self.ukf.innovation(xm, sf)
+        zp, S, _ = self._prior_innovation()
         return zp, S
+
+    def _prior_innovation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The innovation of the prior (this frame's prediction), computed once a frame; without a prior, of the
+        current state."""
+        if self._prior is None:
+            return self.ukf.innovation(self.x, self.ukf.sigmas(self.x, self.P))
+        if self._innovation is None:
+            self._innovation = self.ukf.innovation(self._prior[0], self._prior[2])
+        return self._innovation
 
     def appearance_cost(self, appearance: np.ndarray) -> None:
         return None
@@ -234,11 +254,12 @@ class UkfBank:
         if self._prior is None:
             self._prior = (self.x, self.P, self.ukf.sigmas(self.x, self.P))
         xm, Pm, sf = self._prior
-        x, P = self.ukf.update(xm[rows], Pm[rows], sf[rows], z)
+        zp, S, Pxz = self._prior_innovation()
+        x, P = self.ukf.update(xm[rows], Pm[rows], sf[rows], z, (zp[rows], S[rows], Pxz[rows]))
         self.x[rows], self.P[rows] = x, P
 
     def end_frame(self) -> None:
-        self._prior = None
+        self._prior = self._innovation = None
 
     def position(self) -> np.ndarray:
         return self.x[:, :2]
