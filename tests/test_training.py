@@ -110,6 +110,24 @@ def test_a_cluster_moved_farther_keeps_the_beams_that_would_reach_it():
     assert len(q) == len(v) == len(g) >= 5
 
 
+def test_a_small_piece_of_a_person_can_be_labelled_not_a_person():
+    """A person's points may fall into two clusters: with dataset.piece_ratio, one holding under that share of
+    the person's largest cluster (15 points beside 227) is a "person piece", not a person; half a person split
+    off the other half (603 points beside 1,316) stays one; by default every cluster of a person is one."""
+    detector = Detector.from_config(LopfConfig(), front_end_only=True)
+    frame, _ = Simulation(make_scenario("crossing", seed=3, frames=60)).frame(40)
+    every = frame_clusters(detector, frame.points, "instances", group=0)
+    main = frame_clusters(detector, frame.points, "instances", group=0, piece_ratio=0.25)
+    piece = np.flatnonzero(main.kind == "person piece")
+    assert len(piece) == 1 and every.y[piece[0]] == 1 and main.y[piece[0]] == 0
+    assert main.y.sum() == every.y.sum() - 1 and "person piece" not in every.kind
+    n = np.diff(main.offsets)
+    assert n[piece[0]] < 0.25 * n[main.y == 1].min()
+    frame, _ = Simulation(make_scenario("side-by-side", seed=1, frames=1)).frame(0)
+    halves = frame_clusters(detector, frame.points, "instances", group=0, piece_ratio=0.25)
+    assert halves.y.sum() == frame_clusters(detector, frame.points, "instances", group=0).y.sum() == 3
+
+
 def test_denser_sensors_thin_to_sixteen_beams():
     frame, _ = Simulation(make_scenario("campus-follow", seed=2, frames=1, sensor="hdl64e")).frame(0)
     thin = decimate_to_vlp16(frame.points)

@@ -39,7 +39,7 @@ def sim_job(args) -> ClusterSet:
         points = frame.points
         if sensor != "vlp16" and rng.random() < cfg.decimate:
             points = decimate_to_vlp16(points)
-        sets.append(frame_clusters(detector, points, "instances", group, augmenter, cfg.copies))
+        sets.append(frame_clusters(detector, points, "instances", group, augmenter, cfg.copies, cfg.piece_ratio))
     out = ClusterSet.concat(sets)
     out.meta = {"jobs": [(name, seed, sensor, round(mount, 3))]}
     return out
@@ -62,7 +62,9 @@ def recording_job(args) -> ClusterSet:
         lf = labels.get(frame.index)
         if lf is None:
             continue
-        sets.append(frame_clusters(detector, frame.points, lf.objects, group, Augmenter(rng), cfg.copies))
+        sets.append(
+            frame_clusters(detector, frame.points, lf.objects, group, Augmenter(rng), cfg.copies, cfg.piece_ratio)
+        )
     return ClusterSet.concat(sets)
 
 

@@ -26,6 +26,13 @@ class DatasetConfig(Strict):
     decimate: float = Field(0.7, ge=0, le=1, description="share of denser sensors' frames thinned to 16 beams")
     mount_height_m: tuple[float, float] = (0.6, 1.2)
     copies: int = Field(1, ge=0, description="augmented copies of each cluster")
+    piece_ratio: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="a cluster with fewer of a person's points than this share of the person's largest cluster "
+        "(an arm split off the body) is not a person; 0: every cluster of a person's points is (the shipped recipe)",
+    )
     workers: int = Field(2, ge=1)
     recordings: list[dict] = Field(
         default_factory=list, description="your own labelled recordings: [{source: PATH, labels: PATH}]"

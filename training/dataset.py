@@ -167,8 +167,12 @@ def decimate_to_vlp16(points: np.ndarray) -> np.ndarray:
     return make_points(np.stack([out["x"], out["y"], out["z"]], 1), ring=ring.astype(np.uint16), **extra)
 
 
-def cluster_labels_by_instance(points: np.ndarray, labels: np.ndarray, k: int, min_share: float = 0.5):
-    """(is person (k,), majority class name (k,)) from per-point `instance` and `class` fields."""
+def cluster_labels_by_instance(
+    points: np.ndarray, labels: np.ndarray, k: int, min_share: float = 0.5, piece_ratio: float = 0.0
+):
+    """(is person (k,), majority class name (k,)) from per-point `instance` and `class` fields. With
+    `piece_ratio`, a cluster holding fewer of a person's points than this share of the person's largest
+    cluster (an arm split off the body) is "person piece", not a person."""
     from lopf.sim.props import CLASSES
 
     member = labels >= 0
@@ -178,6 +182,7 @@ def cluster_labels_by_instance(points: np.ndarray, labels: np.ndarray, k: int, m
     order = np.lexsort((inst, lab))
     lab, inst, cls = lab[order], inst[order], cls[order]
     starts = np.searchsorted(lab, np.arange(k + 1))
+    owner, held = np.full(k, -1, np.int64), np.zeros(k, np.int64)  # each cluster's main instance, its points there
     for c in range(k):
         i, cl = inst[starts[c] : starts[c + 1]], cls[starts[c] : starts[c + 1]]
         ids, counts = np.unique(i, return_counts=True)
@@ -185,17 +190,34 @@ def cluster_labels_by_instance(points: np.ndarray, labels: np.ndarray, k: int, m
         major_cls = int(cl[np.searchsorted(i, ids[top])])
         kind[c] = CLASSES[major_cls] if major_cls < len(CLASSES) else str(major_cls)
         y[c] = int(kind[c] == "person" and counts[top] >= min_share * len(i))
+        owner[c], held[c] = ids[top], counts[top]
+    _pieces(y, kind, owner, held, piece_ratio)
     return y, kind.astype(str)
 
 
-def cluster_labels_by_boxes(xyz: np.ndarray, labels: np.ndarray, k: int, boxes, min_share: float = 0.5):
+def _pieces(y: np.ndarray, kind: np.ndarray, owner: np.ndarray, held: np.ndarray, ratio: float) -> None:
+    """Person clusters holding fewer of their owner's points than `ratio` times its largest cluster does are
+    pieces, not people (in place)."""
+    if ratio <= 0:
+        return
+    for o in np.unique(owner[y == 1]):
+        same = np.flatnonzero((y == 1) & (owner == o))
+        piece = same[held[same] < ratio * held[same].max()]
+        y[piece] = 0
+        kind[piece] = "person piece"
+
+
+def cluster_labels_by_boxes(
+    xyz: np.ndarray, labels: np.ndarray, k: int, boxes, min_share: float = 0.5, piece_ratio: float = 0.0
+):
     """(is person (k,), class name (k,)) from label boxes: a person when most of its points lie in one person
-    box."""
+    box (and, with `piece_ratio`, it is not a piece: see cluster_labels_by_instance)."""
     member = labels >= 0
     y = np.zeros(k, dtype=np.int64)
     kind = np.full(k, "", dtype=object)
     counts = np.bincount(labels[member], minlength=k)
-    for box in boxes:
+    owner, held = np.full(k, -1, np.int64), np.zeros(k, np.int64)
+    for b, box in enumerate(boxes):
         inside = box.contains(xyz) & member
         if not inside.any():
             continue
@@ -205,6 +227,8 @@ def cluster_labels_by_boxes(xyz: np.ndarray, labels: np.ndarray, k: int, boxes, 
         kind[major] = box.cls
         if box.is_person:
             y[major] = 1
+            owner[major], held[major] = b, hits[major]
+    _pieces(y, kind, owner, held, piece_ratio)
     return y, kind.astype(str)
 
 
@@ -260,17 +284,24 @@ def farther_view(xyz: np.ndarray, ring: np.ndarray, f: float, rng: np.random.Gen
 
 
 def frame_clusters(
-    detector: Detector, points: np.ndarray, truth, group: int, augmenter: Augmenter | None = None, copies: int = 0
+    detector: Detector,
+    points: np.ndarray,
+    truth,
+    group: int,
+    augmenter: Augmenter | None = None,
+    copies: int = 0,
+    piece_ratio: float = 0.0,
 ) -> ClusterSet:
-    """The labelled clusters of one frame (and `copies` augmented copies of each)."""
+    """The labelled clusters of one frame (and `copies` augmented copies of each); `piece_ratio`: see
+    cluster_labels_by_instance."""
     seg = detector.segment(points)
     k = len(seg.boxes.yaw)
     if k == 0:
         return empty()
     if truth == "instances":
-        y, kind = cluster_labels_by_instance(points[seg.index], seg.labels, k)
+        y, kind = cluster_labels_by_instance(points[seg.index], seg.labels, k, piece_ratio=piece_ratio)
     else:
-        y, kind = cluster_labels_by_boxes(seg.xyz, seg.labels, k, truth)
+        y, kind = cluster_labels_by_boxes(seg.xyz, seg.labels, k, truth, piece_ratio=piece_ratio)
     order = np.argsort(seg.labels, kind="stable")
     order = order[seg.labels[order] >= 0]
     starts = np.searchsorted(seg.labels[order], np.arange(k + 1))

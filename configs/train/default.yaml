@@ -12,6 +12,7 @@ dataset:
   decimate: 0.7               # denser sensors: this share of frames thinned to a VLP-16's 16 beams
   mount_height_m: [0.6, 1.2]
   copies: 1                   # augmented copies of every cluster (turned, thinned, farther, jittered)
+  piece_ratio: 0.0            # a cluster with under this share of the points of its person's largest cluster is not a person (0: every cluster is; the shipped checkpoint)
   workers: 2
   recordings: []              # your own: [{source: path/to/recording, labels: path/to/labels}]
 train:
