@@ -87,7 +87,7 @@ target:
   reid_threshold: 0.0  # the re-identifier's decision value a candidate must exceed
   reid_other_margin: 1.0  # ... by this much more for a person seen beside the target while it was tracked
   reid_relax: 1.0  # a newcomer this far below the threshold, and this far above every other candidate ...
-  relaxed_after_s: 0.5  # ... for this long, is taken back too
+  relaxed_after_s: 0.5  # ... on average over this long, is taken back too
   reid_reject: 2.0  # the target's own track coming back is refused this far below the threshold ...
   reid_reject_frames: 5  # ... and, refused this many frames running, is someone else
   confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target

@@ -181,7 +181,7 @@ class TargetConfig(Strict):
     reid_relax: float = Field(
         1.0, ge=0, description="a newcomer this far below the threshold, and this far above every other candidate ..."
     )
-    relaxed_after_s: float = Field(0.5, ge=0, description="... for this long, is taken back too")
+    relaxed_after_s: float = Field(0.5, ge=0, description="... on average over this long, is taken back too")
     reid_reject: float = Field(
         2.0, ge=0, description="the target's own track coming back is refused this far below the threshold ..."
     )

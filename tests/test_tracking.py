@@ -20,7 +20,7 @@ from lopf.sim.suite import make_scenario
 from lopf.tracking.association import assign, mahalanobis2
 from lopf.tracking.pf import ParticleBank, hellinger
 from lopf.tracking.reid import N_CUES, N_SHAPE, Reidentifier, fit_model
-from lopf.tracking.tracker import Observation, Tracker
+from lopf.tracking.tracker import Observation, Tracker, TrackRecord
 from lopf.tracking.ukf import BatchUKF, ConstantVelocity, CoordinatedTurn
 from lopf.types import Detection, FrameResult, TargetState, TargetStatus, Track, TrackState
 
@@ -167,6 +167,21 @@ def test_a_piece_split_off_a_tracked_person_starts_no_track():
         tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0)], [])
     out = tr.step(ns(10), [obs(2.0, 0.0), obs(2.0, 0.3, n=20)], [])
     assert len(out) == 2
+
+
+def test_a_newcomer_is_judged_on_its_mean_verdict_over_relaxed_after_s():
+    """While the target is lost, a candidate's verdicts are averaged over the last relaxed_after_s: one noisy
+    frame below the relaxed threshold no longer restarts the wait; a gap in its verdicts does."""
+    from lopf.tracking.target import TargetManager
+
+    tm = TargetManager(load_config(None, {}).target, None)
+    rec = TrackRecord(7, TrackState.CONFIRMED, 0, 0, 0)
+    verdicts = [-0.2, -1.3, -0.4, -1.1, -0.3, -0.6, -0.5]  # every second one under -1 (reid_relax 1)
+    for k, v in enumerate(verdicts):
+        means, long = tm._mean_verdicts(int(k * 1e8), [(rec, None)], np.array([v]))
+    assert long[0] and means[0] == pytest.approx(np.mean(verdicts[1:]))  # the last 0.5 s
+    means, long = tm._mean_verdicts(int(15e8), [(rec, None)], np.array([-0.1]))  # after a 0.9 s gap
+    assert not long[0] and means[0] == pytest.approx(-0.1)
 
 
 def test_a_frame_with_50_detections_and_a_gap():

@@ -9,9 +9,9 @@ While tracking, the target's track must stay inside the gate: a circle of `gate_
 prediction of where the target is. When the track is lost, removed, or leaves the gate, the target is lost;
 the gate then grows with the time lost (`gate_growth_mps`, up to `max_gate_m`) and a confirmed person inside
 it, the nearest, is taken back — if the re-identifier (consulted only now) says it is the target, or while the
-re-identifier has no model yet. A newcomer the re-identifier scores a little below its threshold
-(`reid_relax`) is taken when it stands out from every other candidate for `relaxed_after_s`: people who
-come back show the side they never showed while followed. Past the gate's largest size, the whole scene is
+re-identifier has no model yet. A newcomer whose verdicts over the last `relaxed_after_s` average a little
+below the threshold (`reid_relax`) is taken when that average stands out from every other candidate's: people
+who come back show the side they never showed while followed. Past the gate's largest size, the whole scene is
 searched with the re-identifier alone. Tracks that were seen beside the target while it was tracked are other
 people and taken only on a clear verdict; the target's own track, coming back, is taken unless the
 re-identifier rejects it (`reid_reject`, `reid_reject_frames` frames running: a track can swap onto someone who
@@ -83,7 +83,7 @@ class TargetManager:
         self.z_m = 0.0
         self.select_point_w: np.ndarray | None = None
         self.recaptures = 0
-        self._relaxed: tuple[int, int] | None = None  # (track id, since) of a newcomer under the relaxed rule
+        self._scored: dict[int, list] = {}  # while lost: track id -> [scored since, [(stamp, verdict), ...]]
         self._refused = 0  # frames in a row the re-identifier refused the own track coming back
         self.verdicts: list[tuple[int, float]] = []  # this frame's re-identifier verdicts (track id, score)
 
@@ -208,28 +208,40 @@ class TargetManager:
                 )
                 self._recapture(stamp_ns, cands[i], by_id)
                 return
-            # a newcomer that falls short of the threshold, but not by much, and stands out from every other
-            # candidate for `relaxed_after_s` (the target seen from a side it never showed: front, not back)
-            fresh = ~other & (scores > cfg.reid_threshold - cfg.reid_relax)
+            # a newcomer whose verdicts over the last `relaxed_after_s` fall short of the threshold, on average,
+            # but not by much, and stand out from every other candidate's (the target seen from a side it never
+            # showed: front, not back; one frame's verdict is noisy, their mean less so)
+            means, long = self._mean_verdicts(stamp_ns, cands, scores)
+            fresh = ~other & long & (means > cfg.reid_threshold - cfg.reid_relax)
             if not whole_scene:
                 fresh &= d <= radius
             if not fresh.any():
-                self._relaxed = None
                 return
-            i = int(np.argmax(np.where(fresh, scores, -np.inf)))
-            rest = np.delete(scores, i)
-            clear = len(rest) == 0 or scores[i] - rest.max() >= cfg.reid_relax
-            tid = cands[i][0].track_id
-            if not clear:
-                self._relaxed = None
-            elif self._relaxed is None or self._relaxed[0] != tid:
-                self._relaxed = (tid, stamp_ns)
-            elif (stamp_ns - self._relaxed[1]) * 1e-9 >= cfg.relaxed_after_s:
+            i = int(np.argmax(np.where(fresh, means, -np.inf)))
+            rest = np.delete(means, i)
+            if len(rest) == 0 or means[i] - rest.max() >= cfg.reid_relax:
                 self._recapture(stamp_ns, cands[i], by_id)
         elif not whole_scene or self.reid is None:
             inside = (d <= radius) & ~other
             if inside.any():
                 self._recapture(stamp_ns, cands[int(np.argmin(np.where(inside, d, np.inf)))], by_id)
+
+    def _mean_verdicts(self, stamp_ns: int, cands: list, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Each candidate's mean verdict over the last `relaxed_after_s`, and whether it has been scored, without a
+        gap that long, for at least that long."""
+        window = int(self.cfg.relaxed_after_s * 1e9)
+        means, long = np.empty(len(cands)), np.zeros(len(cands), dtype=bool)
+        for k, ((r, _), score) in enumerate(zip(cands, scores, strict=True)):
+            since, seen = self._scored.setdefault(r.track_id, [stamp_ns, []])
+            if seen and stamp_ns - seen[-1][0] > window:  # a gap: a fresh start
+                since, seen[:] = stamp_ns, []
+                self._scored[r.track_id][0] = since
+            seen.append((stamp_ns, float(score)))
+            while seen[0][0] < stamp_ns - window:
+                seen.pop(0)
+            means[k] = np.mean([v for _, v in seen])
+            long[k] = stamp_ns - since >= window
+        return means, long
 
     def _recapture(self, stamp_ns: int, rt, by_id: dict) -> None:
         r, t = rt
@@ -237,7 +249,7 @@ class TargetManager:
         self.status = TargetStatus.REACQUIRED
         self.reacquired_ns = stamp_ns
         self.lost_since_ns = None
-        self._relaxed = None
+        self._scored = {}
         self._refused = 0
         self.recaptures += 1
         self.smoother.reset(t.position_m[:2])
