@@ -65,7 +65,7 @@ tracking:
   max_gate_m: 1.5  # and never farther than this
   own_chi2: 2.0  # a detection this close (squared Mahalanobis) to one confirmed track and no other is that track's alone: another track does not take it, however the rest is assigned (0: off)
   weak_score: 0.1  # clusters above this person probability may keep a confirmed track alive (1: never)
-  fragment_ratio: 0.25  # a detection within fragment_m of one a confirmed track took, with fewer than this share of its points, is a piece of that person: it starts no track (0: off)
+  fragment_ratio: 0.0  # a detection within fragment_m of one a confirmed track took, with fewer than this share of its points, is a piece of that person: it starts no track (0: off, the default: a person half hidden behind another looks the same)
   fragment_m: 0.5  # ... (the distance between the two centroids)
   confirm_hits: 3  # a tentative track is confirmed after this many detections
   tentative_timeout_s: 0.3  # a tentative track not seen for this long is removed

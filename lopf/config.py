@@ -146,11 +146,12 @@ class TrackingConfig(Strict):
         description="clusters above this person probability may keep a confirmed track alive (1: never)",
     )
     fragment_ratio: float = Field(
-        0.25,
+        0.0,
         ge=0,
         lt=1,
         description="a detection within fragment_m of one a confirmed track took, with fewer than this share of its "
-        "points, is a piece of that person: it starts no track (0: off)",
+        "points, is a piece of that person: it starts no track (0: off, the default: a person half hidden behind "
+        "another looks the same)",
     )
     fragment_m: float = Field(0.5, gt=0, description="... (the distance between the two centroids)")
     confirm_hits: int = Field(3, ge=1, description="a tentative track is confirmed after this many detections")

@@ -152,7 +152,7 @@ def test_weak_clusters_keep_a_confirmed_track_but_do_not_bring_back_a_lost_one()
 def test_a_piece_split_off_a_tracked_person_starts_no_track():
     """A person's cluster splits (an arm: a tenth of the points, 0.3 m aside): the piece starts no track beside
     theirs; another person as close, seen whole, does."""
-    tr = Tracker(tracking_cfg())
+    tr = Tracker(tracking_cfg(fragment_ratio=0.25))
     ns = lambda k: int(k * 1e8)  # noqa: E731
     for k in range(10):  # walks +x at 1 m/s, confirmed
         out = tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0)], [])
@@ -162,7 +162,7 @@ def test_a_piece_split_off_a_tracked_person_starts_no_track():
     for k in range(15, 20):  # someone else, whole, comes as close
         out = tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0), obs(1.0 + 0.1 * k, 0.4, n=150)], [])
     assert [t.track_id for t in out] == [1, 2] and out[1].state == TrackState.CONFIRMED
-    tr = Tracker(tracking_cfg(fragment_ratio=0.0))  # off: the piece is tracked
+    tr = Tracker(tracking_cfg())  # off by default: the piece is tracked
     for k in range(10):
         tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0)], [])
     out = tr.step(ns(10), [obs(2.0, 0.0), obs(2.0, 0.3, n=20)], [])

@@ -6,7 +6,8 @@ A confirmed track that no person detection matched may take a weaker cluster (pe
 `weak_score`) inside its gate: a person the classifier doubts for a frame, or one standing still against a
 wall, keeps their track; such updates never confirm a track, nor bring a lost one back. A person detection
 that no track took, within `fragment_m` of one a confirmed track took and with under `fragment_ratio` of its
-points, is a piece of that person (an arm split off the body) and starts no track.
+points, is a piece of that person (an arm split off the body) and starts no track; this is off by default
+(`fragment_ratio` 0), since a person half hidden behind another looks the same.
 """
 
 from __future__ import annotations
