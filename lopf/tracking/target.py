@@ -232,10 +232,10 @@ class TargetManager:
         window = int(self.cfg.relaxed_after_s * 1e9)
         means, long = np.empty(len(cands)), np.zeros(len(cands), dtype=bool)
         for k, ((r, _), score) in enumerate(zip(cands, scores, strict=True)):
-            since, seen = self._scored.setdefault(r.track_id, [stamp_ns, []])
-            if seen and stamp_ns - seen[-1][0] > window:  # a gap: a fresh start
-                since, seen[:] = stamp_ns, []
-                self._scored[r.track_id][0] = since
+            entry = self._scored.setdefault(r.track_id, [stamp_ns, []])
+            if entry[1] and stamp_ns - entry[1][-1][0] > window:  # a gap: a fresh start
+                entry[:] = [stamp_ns, []]
+            since, seen = entry
             seen.append((stamp_ns, float(score)))
             while seen[0][0] < stamp_ns - window:
                 seen.pop(0)
