@@ -237,10 +237,10 @@ class UkfBank:
         return zp, S
 
     def _prior_innovation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The innovation of the prior (this frame's prediction), computed once a frame; without a prior, of the
-        current state."""
+        """The innovation of the prior (this frame's prediction; without one, the current state), computed once a
+        frame."""
         if self._prior is None:
-            return self.ukf.innovation(self.x, self.ukf.sigmas(self.x, self.P))
+            self._prior = (self.x, self.P, self.ukf.sigmas(self.x, self.P))
         if self._innovation is None:
             self._innovation = self.ukf.innovation(self._prior[0], self._prior[2])
         return self._innovation
@@ -251,10 +251,8 @@ class UkfBank:
     def update(self, rows: np.ndarray, z: np.ndarray, appearance=None, candidates=None) -> None:
         if len(rows) == 0:
             return
-        if self._prior is None:
-            self._prior = (self.x, self.P, self.ukf.sigmas(self.x, self.P))
-        xm, Pm, sf = self._prior
         zp, S, Pxz = self._prior_innovation()
+        xm, Pm, sf = self._prior
         x, P = self.ukf.update(xm[rows], Pm[rows], sf[rows], z, (zp[rows], S[rows], Pxz[rows]))
         self.x[rows], self.P[rows] = x, P
 
