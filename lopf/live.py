@@ -29,7 +29,15 @@ from pathlib import Path
 import numpy as np
 
 from lopf.errors import LopfError
-from lopf.io.velodyne import PACKET_SIZE, RETURN_MODE_NAMES, PacketDecoder, Rotation, RotationAssembler, packet_problem
+from lopf.io.velodyne import (
+    PACKET_SIZE,
+    RETURN_MODE_NAMES,
+    PacketDecoder,
+    Rotation,
+    RotationAssembler,
+    encode_packets,
+    packet_problem,
+)
 from lopf.types import Command, CommandReason
 
 log = logging.getLogger(__name__)
@@ -348,9 +356,9 @@ class LiveOptions:
     status: bool = True
 
 
-def warm_up(cfg) -> None:
-    """One detection on a synthetic scan with a throwaway detector: the first real rotation then costs what the
-    next ones do (no compilation, no loading on the clock)."""
+def warm_up(cfg, decoder: PacketDecoder | None = None) -> None:
+    """One detection on a synthetic scan with a throwaway detector, and a synthetic packet through `decoder`:
+    the first real rotation then costs what the next ones do (no compilation, no loading on the clock)."""
     from lopf.detection.detector import Detector
     from lopf.points import make_points
 
@@ -362,6 +370,9 @@ def warm_up(cfg) -> None:
     xyz = np.stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)], 1)
     points = make_points(xyz, intensity=rng.uniform(0, 100, len(az)).astype(np.float32), ring=ring)
     Detector.from_config(cfg).detect(points)
+    if decoder is not None:
+        packet = encode_packets(decoder.sensor, np.arange(12) * 20.0, np.full((12, 32), 5.0), np.zeros((12, 32)), [0])
+        decoder.decode(Rotation(index=0, packets=packet, stamps_ns=[0]))
 
 
 class LiveRun:
@@ -394,7 +405,7 @@ class LiveRun:
         receiver.start()
         decoder = PacketDecoder(self.sensor, self.cfg.source.return_mode)
         follower = Follower.from_config(self.cfg)
-        warm_up(self.cfg)  # compile and load everything before the first rotation comes
+        warm_up(self.cfg, decoder)  # compile and load everything before the first rotation comes
         writer = ResultsWriter(self.folder, dump_config(self.cfg), Follower.STAGES)
         viz = make_visualizer(self.rrd, self.cfg.viz)
         stale_s = self.cfg.following.stale_s

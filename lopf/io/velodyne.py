@@ -1,4 +1,4 @@
-"""Velodyne data packets: decoding (vectorised over whole rotations), rotation assembly, and encoding.
+"""Velodyne data packets: decoding (a compiled pass over whole rotations), rotation assembly, and encoding.
 
 A data packet is 1206 bytes: 12 blocks of (flag 0xFFEE, azimuth in 0.01°, 32 × (distance, reflectivity)),
 a µs time stamp (from the top of the hour), a return-mode byte and a product byte. Rotations are cut at the
@@ -14,8 +14,9 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
-from lopf.points import make_points
+from lopf.points import STANDARD_FIELDS
 from lopf.sensors import PRODUCT_NAMES, Sensor
 from lopf.types import Frame
 
@@ -44,6 +45,7 @@ def packet_problem(payload: bytes | memoryview) -> str | None:
     return None
 
 
+POINT_DTYPE = np.dtype([(k, v) for k, v in STANDARD_FIELDS.items()])  # what make_points gives these fields
 _FLAG_LO, _FLAG_HI = b"\xff" * 12, b"\xee" * 12
 _AZIMUTHS = struct.Struct("<" + "H98x" * 12)  # the 12 block azimuths, from byte 2
 
@@ -66,12 +68,23 @@ class PacketDecoder:
         self.sensor, self.return_mode, self.frame_id = sensor, return_mode, frame_id
         laser = np.arange(32) % sensor.lasers_per_firing
         elev = np.radians(np.asarray(sensor.elevations_deg))[laser]
-        self._cos_el, self._sin_el = np.cos(elev), np.sin(elev)
-        self._v_off = np.asarray(sensor.vertical_offsets_m)[laser]
-        self._ring = sensor.ring_of_laser()[laser]
         self._slot_us = sensor.slot_offsets_us()
-        self._slot_frac = self._slot_us / sensor.block_duration_us
-        self._az_offset = np.asarray(sensor.azimuth_offsets_deg)[laser] * 100.0
+        # per channel of a block: its share of the block's azimuth step, azimuth offset (0.01°), cos and sin of
+        # its elevation, vertical offset (m), ring, firing time in the block (µs)
+        self._constants = np.ascontiguousarray(
+            np.stack(
+                [
+                    self._slot_us / sensor.block_duration_us,
+                    np.asarray(sensor.azimuth_offsets_deg)[laser] * 100.0,
+                    np.cos(elev),
+                    np.sin(elev),
+                    np.asarray(sensor.vertical_offsets_m)[laser],
+                    sensor.ring_of_laser()[laser],
+                    self._slot_us,
+                ]
+            ),
+            dtype=np.float64,
+        )
         self.product_warned: set[int] = set()
 
     def decode(self, rot: Rotation) -> Frame:
@@ -80,41 +93,33 @@ class PacketDecoder:
         blocks = pk["blocks"]
         dual = pk["mode"] == DUAL
         az = blocks["azimuth"].astype(np.float64)  # (P, 12), 0.01°
-        diff = _azimuth_steps(az, dual)
-        az_slot = az[:, :, None] + diff[:, :, None] * self._slot_frac + self._az_offset
-        az_rad = np.radians(np.mod(az_slot, 36000.0) * 0.01)
         dist = blocks["ch"]["dist"]
         keep = dist > 0
         keep[0, : rot.first_block] = False
         keep[-1, rot.end_block :] = False
         keep &= self._return_mask(dist, dual)
-        r = dist[keep].astype(np.float64) * self.sensor.distance_resolution_m
-        a = az_rad[keep]
-        cos_el, sin_el, v_off = (
-            np.broadcast_to(v, dist.shape)[keep] for v in (self._cos_el, self._sin_el, self._v_off)
-        )
-        xy = r * cos_el - v_off * sin_el
-        xyz = np.stack([xy * np.cos(a), -xy * np.sin(a), r * sin_el + v_off * cos_el], axis=1)
-        t_us = self._times_us(pk, dual)[keep]
-        t0 = self._times_us(pk[:1], dual[:1])[0, rot.first_block, 0]
-        points = make_points(
-            xyz,
-            intensity=blocks["ch"]["refl"][keep].astype(np.float32),
-            ring=np.broadcast_to(self._ring, dist.shape)[keep],
-            t=((t_us - t0) * 1e-6).astype(np.float32),
+        rel_us = np.mod(pk["stamp_us"].astype(np.int64) - int(pk["stamp_us"][0]), HOUR_US).astype(np.float64)
+        block_idx = np.where(dual[:, None], np.arange(12) // 2, np.arange(12)).astype(np.float64)
+        t0 = block_idx[0, rot.first_block] * self.sensor.block_duration_us + self._slot_us[0]
+        points = np.empty(int(np.count_nonzero(keep)), dtype=POINT_DTYPE)
+        _decode_points(
+            dist,
+            blocks["ch"]["refl"],
+            keep,
+            az,
+            _azimuth_steps(az, dual),
+            rel_us,
+            block_idx * self.sensor.block_duration_us,
+            self._constants,
+            self.sensor.distance_resolution_m,
+            t0,
+            points,
         )
         block_us = (rot.first_block // (2 if dual[0] else 1)) * self.sensor.block_duration_us
         stamp_ns = rot.stamps_ns[0] + int(round(block_us * 1e3))
         return Frame(
             points=points, stamp_ns=stamp_ns, index=rot.index, frame_id=self.frame_id, name=f"rotation {rot.index}"
         )
-
-    def _times_us(self, pk: np.ndarray, dual: np.ndarray) -> np.ndarray:
-        """(P, 12, 32) firing time of every slot in µs, from the first packet's device time stamp."""
-        rel = np.mod(pk["stamp_us"].astype(np.int64) - int(pk["stamp_us"][0]), HOUR_US).astype(np.float64)
-        block = np.arange(12)
-        block_idx = np.where(dual[:, None], block // 2, block)
-        return rel[:, None, None] + block_idx[:, :, None] * self.sensor.block_duration_us + self._slot_us[None, None, :]
 
     def _return_mask(self, dist: np.ndarray, dual: np.ndarray) -> np.ndarray:
         """Which returns of dual-return packets to keep: even blocks hold the last, odd the strongest return."""
@@ -148,22 +153,51 @@ class PacketDecoder:
                 )
 
 
-def _azimuth_steps(az: np.ndarray, dual: np.ndarray) -> np.ndarray:
+@njit(cache=True)
+def _decode_points(dist, refl, keep, az, step, rel_us, block_us, const, resolution, t0, out):
+    """Fill `out` with the points of the kept slots, in packet, block, channel order: (P, 12, 32) distances
+    (counts), reflectivities and the mask kept; (P, 12) block azimuths and their steps (0.01°); (P,) packet
+    times and (P, 12) block starts (µs) after the first packet; `const` (7, 32) of PacketDecoder."""
+    n = 0
+    for p in range(dist.shape[0]):
+        for b in range(12):
+            for ch in range(32):
+                if not keep[p, b, ch]:
+                    continue
+                a = np.radians(np.mod(az[p, b] + step[p, b] * const[0, ch] + const[1, ch], 36000.0) * 0.01)
+                r = dist[p, b, ch] * resolution
+                cos_el, sin_el, v_off = const[2, ch], const[3, ch], const[4, ch]
+                xy = r * cos_el - v_off * sin_el
+                out[n]["x"] = xy * np.cos(a)
+                out[n]["y"] = -xy * np.sin(a)
+                out[n]["z"] = r * sin_el + v_off * cos_el
+                out[n]["intensity"] = refl[p, b, ch]
+                out[n]["ring"] = np.uint16(const[5, ch])
+                out[n]["t"] = (rel_us[p] + block_us[p, b] + const[6, ch] - t0) * 1e-6
+                n += 1
+
+
+@njit(cache=True)
+def _azimuth_steps(az, dual):
     """(P, 12) azimuth advance over one block (firing sequence pair for dual), in 0.01°.
 
     The last block of a packet takes the step before it; a step across a gap in the data (a sensor with a
     restricted field of view, lost packets) takes the packet's median step instead of spanning the gap.
     """
-    single = _steps(az)
-    pairs = np.repeat(_steps(az[:, 0::2]), 2, axis=1)
-    return np.where(dual[:, None], pairs, single)
-
-
-def _steps(az: np.ndarray) -> np.ndarray:
-    step = np.mod(np.diff(az, axis=1), 36000.0)
-    step = np.concatenate([step, step[:, -1:]], axis=1)
-    median = np.median(step, axis=1, keepdims=True)
-    return np.where(step > 2 * median + 5, median, step)
+    out = np.empty(az.shape)
+    for p in range(az.shape[0]):
+        every = 2 if dual[p] else 1  # dual: the blocks of a pair share an azimuth
+        n = 12 // every
+        step = np.empty(n)
+        for j in range(n - 1):
+            step[j] = np.mod(az[p, (j + 1) * every] - az[p, j * every], 36000.0)
+        step[n - 1] = step[n - 2]
+        median = np.median(step)
+        for j in range(n):
+            v = step[j] if step[j] <= 2 * median + 5 else median
+            for b in range(j * every, (j + 1) * every):
+                out[p, b] = v
+    return out
 
 
 class RotationAssembler:
