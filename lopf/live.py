@@ -405,6 +405,7 @@ class LiveRun:
         receiver.start()
         decoder = PacketDecoder(self.sensor, self.cfg.source.return_mode)
         follower = Follower.from_config(self.cfg)
+        follower.odometry.defer_hand_over()  # a rotation goes to the odometry process once its command is sent
         warm_up(self.cfg, decoder)  # compile and load everything before the first rotation comes
         writer = ResultsWriter(self.folder, dump_config(self.cfg), Follower.STAGES)
         viz = make_visualizer(self.rrd, self.cfg.viz)
@@ -439,6 +440,7 @@ class LiveRun:
                     cmd = result.command
                     stats.commands_sent += sender.send(cmd)
                     stats.latency_ms.append((time.time_ns() - rot.stamps_ns[-1]) * 1e-6)
+                    follower.odometry.hand_over()
                     stats.processed += 1
                     state, tid = result.target.status.value, result.target.target_id
                     writer.write(result, 0.0)

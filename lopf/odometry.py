@@ -50,12 +50,25 @@ class Odometry:
         return self._reg.failures if self._reg is not None else 0
 
     def reset(self) -> None:
+        defer = isinstance(self._reg, BackgroundRegistration) and self._reg.defer
         self.close()
         self.__init__(self.cfg)
+        if defer:
+            self.defer_hand_over()
 
     def close(self) -> None:
         if isinstance(self._reg, BackgroundRegistration):
             self._reg.close()
+
+    def defer_hand_over(self) -> None:
+        """Registration in the background: `pose` no longer hands its frame over; `hand_over` does."""
+        if isinstance(self._reg, BackgroundRegistration):
+            self._reg.defer = True
+
+    def hand_over(self) -> None:
+        """Registration in the background, with `defer_hand_over`: hand the last frame over now."""
+        if isinstance(self._reg, BackgroundRegistration):
+            self._reg.hand_over()
 
     def pose(self, frame: Frame) -> np.ndarray:
         """T_world_sensor of this frame."""
@@ -178,6 +191,8 @@ class BackgroundRegistration:
         self._last_ns: int | None = None
         self._shm = None  # the points of the frame handed over (shared memory)
         self.inline: Registration | None = None  # when the child cannot be restarted
+        self.defer = False  # hand frames over only when hand_over() is called
+        self._pending: Frame | None = None
         self._start(None)
 
     def _start(self, pose: np.ndarray | None) -> None:
@@ -260,12 +275,23 @@ class BackgroundRegistration:
             if self._busy:
                 self.skipped += 1
             else:
-                try:
-                    self._conn.send((*self._share(frame.points), frame.stamp_ns, frame.index))
-                    self._busy = True
-                except (BrokenPipeError, OSError):
-                    self._restart()
+                self._pending = frame
+                if not self.defer:
+                    self.hand_over()
         return self.predict(frame.stamp_ns)
+
+    def hand_over(self) -> None:
+        """Hand the frame that `pose` took over to the child (with `defer`, the caller says when: lopf live does
+        once the frame's command is sent, so that copying it out is not on the command's path, and the
+        registration does not run beside the frame's detection)."""
+        frame, self._pending = self._pending, None
+        if frame is None or self.inline is not None:
+            return
+        try:
+            self._conn.send((*self._share(frame.points), frame.stamp_ns, frame.index))
+            self._busy = True
+        except (BrokenPipeError, OSError):
+            self._restart()
 
     @property
     def failures(self) -> int:

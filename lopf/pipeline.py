@@ -100,7 +100,7 @@ class Follower:
         # the motion command
         t = time.perf_counter()
         tg = result.target
-        blocked = obstacle_in_corridor(frame.xyz, found.ground, self.cfg.following, tg.position_sensor_m)
+        blocked = obstacle_in_corridor(frame.points, found.ground, self.cfg.following, tg.position_sensor_m)
         now = frame.stamp_ns + 100_000_000 if now_ns is None else now_ns
         self.command = command(tg, self.command, self.cfg.following, now, frame.stamp_ns, blocked)
         result.command = self.command

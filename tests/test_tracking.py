@@ -354,6 +354,34 @@ def test_odometry_in_its_own_process_predicts_and_survives_its_death():
     assert not reg._proc.is_alive()
 
 
+def test_odometry_hand_over_can_wait_until_the_command_is_sent():
+    """lopf live's order: the pose is predicted, the command goes out, then the frame goes to the odometry
+    process; the poses are those of handing over at once."""
+    sim = Simulation(make_scenario("standing", seed=4))
+    cfg = load_config(None, {"odometry": {"mode": "kiss_icp", "background": True}}).odometry
+    poses = {}
+    for defer in (False, True):
+        odo = Odometry(cfg)
+        reg = odo._reg
+        if defer:
+            odo.defer_hand_over()
+        try:
+            poses[defer] = []
+            for i in range(12):
+                frame, _ = sim.frame(i)
+                frame.T_world_sensor = None
+                poses[defer].append(odo.pose(frame))
+                if defer:
+                    assert not reg._busy and reg._pending is frame, "nothing handed over before hand_over()"
+                    odo.hand_over()
+                assert reg._busy and reg._pending is None
+                reg.wait()
+            assert reg.skipped == 0 and len(reg.registered) == 2
+        finally:
+            odo.close()
+    np.testing.assert_allclose(np.array(poses[True]), np.array(poses[False]), atol=1e-9)
+
+
 def result(stamp: int, status: TargetStatus, tid, pos, tracks=()) -> FrameResult:
     r = FrameResult(frame_index=stamp, stamp_ns=int(stamp * 1e8), n_points=0, timings_ms={})
     p = None if pos is None else np.array([*pos, 0.9])

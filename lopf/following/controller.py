@@ -15,6 +15,7 @@ the sensor is undone by the driver before the controller sees the target.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from lopf.types import Command, CommandReason, TargetState, TargetStatus
 
@@ -24,22 +25,39 @@ FOLLOWED = (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
 def obstacle_in_corridor(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy: np.ndarray | None = None) -> bool:
     """Whether at least `corridor_min_points` non-ground points (sensor frame) lie in the corridor ahead: from
     the sensor to `corridor_length_m` ahead, `corridor_width_m` wide, between the corridor's heights, and not
-    within `target_clearance_m` of the target."""
+    within `target_clearance_m` of the target. `xyz`: (N, 3), or a point array (its x, y, z fields)."""
     if cfg.corridor_length_m <= 0 or len(xyz) == 0:
         return False
-    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    inside = (
-        (x > 0.05)
-        & (x < cfg.corridor_length_m)
-        & (np.abs(y) < cfg.corridor_width_m / 2)
-        & (z > cfg.corridor_z_m[0])
-        & (z < cfg.corridor_z_m[1])
+    x, y, z = (xyz[f] for f in "xyz") if xyz.dtype.names else (xyz[:, 0], xyz[:, 1], xyz[:, 2])
+    no_ground = np.zeros(0, dtype=bool)
+    target = (np.inf, np.inf) if target_xy is None else (float(target_xy[0]), float(target_xy[1]))
+    count = _count_in_corridor(
+        x,
+        y,
+        z,
+        no_ground if ground is None else np.asarray(ground, dtype=bool),
+        float(cfg.corridor_length_m),
+        float(cfg.corridor_width_m) / 2,
+        float(cfg.corridor_z_m[0]),
+        float(cfg.corridor_z_m[1]),
+        target[0],
+        target[1],
+        float(cfg.target_clearance_m),
     )
-    if ground is not None:
-        inside &= ~ground
-    if target_xy is not None and inside.any():
-        inside[inside] = np.hypot(x[inside] - target_xy[0], y[inside] - target_xy[1]) > cfg.target_clearance_m
-    return int(inside.sum()) >= cfg.corridor_min_points
+    return count >= cfg.corridor_min_points
+
+
+@njit(cache=True)
+def _count_in_corridor(x, y, z, ground, length, half_width, z_lo, z_hi, tx, ty, clearance):
+    """Points in the corridor that are not ground (ground empty: none is) nor within clearance of (tx, ty)."""
+    count = 0
+    for i in range(len(x)):
+        if len(ground) and ground[i]:
+            continue
+        if 0.05 < x[i] < length and abs(y[i]) < half_width and z_lo < z[i] < z_hi:
+            if np.hypot(x[i] - tx, y[i] - ty) > clearance:
+                count += 1
+    return count
 
 
 def command(
