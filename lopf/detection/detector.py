@@ -167,14 +167,23 @@ class Detector:
         ground = np.zeros(n, dtype=bool)
         height = self.ground.fit(xyz)
         if height is not None:
-            on_ground = self.ground.is_ground(xyz, height)
-            ground[roi[on_ground]] = True
-            above = ~on_ground & (height <= self.max_height)
-            roi, height, xyz = roi[above], height[above], xyz[above]
+            xyz, height, roi, ring_kept = kernels.above_ground(
+                xyz,
+                height,
+                roi,
+                np.zeros(0, np.uint16) if ring is None else ring,
+                self.ground.distance_m,
+                self.ground.distance_per_m,
+                self.max_height,
+                ground,
+            )
+            ring = None if ring is None else ring_kept
+        elif ring is not None:
+            ring = ring[roi]
         lap("ground")
         # statistical outlier removal on the non-ground points
         p = xyz
-        nb = neighbourhood(p, None if ring is None else ring[roi], self.clusterer.neighbours, self._columns)
+        nb = neighbourhood(p, ring, self.clusterer.neighbours, self._columns)
         self._columns = getattr(nb, "cols", None)
         nb.keep(self.outliers.inliers(p, nb))
         lap("outliers")

@@ -316,3 +316,31 @@ def region_of_interest(x, y, z, min_range, max_range):
             xyz[m, 0], xyz[m, 1], xyz[m, 2] = px, py, pz
             m += 1
     return idx[:m], xyz[:m]
+
+
+@njit(cache=True)
+def above_ground(xyz, height, roi, ring, dist, dist_per_m, max_height, ground):
+    """The points above the ground plane and at most max_height over it: their xyz, heights, frame indices
+    (roi: each point's) and rings (ring: of the frame's points; empty: none). The others within the ground's
+    range-dependent tolerance, or under it, are marked in `ground` (of the frame's points)."""
+    n = len(xyz)
+    keep = np.empty(n, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        if height[i] < dist + dist_per_m * np.sqrt(xyz[i, 0] ** 2 + xyz[i, 1] ** 2):
+            ground[roi[i]] = True
+        elif height[i] <= max_height:
+            keep[m] = i
+            m += 1
+    out_xyz = np.empty((m, 3))
+    out_h = np.empty(m)
+    out_roi = np.empty(m, dtype=np.int64)
+    out_ring = np.empty(m if len(ring) else 0, dtype=np.int64)
+    for j in range(m):
+        i = keep[j]
+        out_xyz[j, 0], out_xyz[j, 1], out_xyz[j, 2] = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+        out_h[j] = height[i]
+        out_roi[j] = roi[i]
+        if len(ring):
+            out_ring[j] = ring[roi[i]]
+    return out_xyz, out_h, out_roi, out_ring
