@@ -78,35 +78,6 @@ class DetectionOutput:
     timings_ms: dict[str, float] = field(default_factory=dict)
 
 
-def cluster_cues(labels: np.ndarray, k: int, intensity: np.ndarray | None, height: np.ndarray | None):
-    """Per cluster: the share of its points in each intensity band ((k, 8); uniform without intensities), the
-    height of its top above the ground ((k,); nan without a ground plane), and the mean intensity of the legs
-    and of the torso ((k, 2): points 0.2-0.8 m and 1.0-1.5 m above the ground; nan where none or unknown)."""
-    member = labels >= 0
-    lab = labels[member]
-    bands = len(INTENSITY_BANDS) - 1
-    profile = np.full((k, 2), np.nan)
-    if intensity is None or k == 0:
-        hist = np.full((k, bands), 1.0 / bands)
-    else:
-        inten = intensity[member].astype(np.float64)
-        band = np.clip(np.searchsorted(INTENSITY_BANDS, inten, side="right") - 1, 0, bands - 1)
-        hist = np.bincount(lab * bands + band, minlength=k * bands).reshape(k, bands).astype(np.float64)
-        hist /= np.maximum(hist.sum(axis=1, keepdims=True), 1)
-        if height is not None:
-            h = height[member]
-            for j, (lo, hi) in enumerate(((0.2, 0.8), (1.0, 1.5))):
-                inside = (h >= lo) & (h < hi)
-                n = np.bincount(lab[inside], minlength=k)
-                total = np.bincount(lab[inside], inten[inside], minlength=k)
-                profile[:, j] = np.where(n >= 3, total / np.maximum(n, 1), np.nan)
-    top = np.full(k, np.nan)
-    if height is not None and k:
-        top = np.full(k, -np.inf)
-        np.maximum.at(top, lab, height[member])
-    return hist, top, profile
-
-
 class Detector:
     STAGES = ("roi", "ground", "outliers", "clusters", "features", "cnn")
 
@@ -203,14 +174,18 @@ class Detector:
         t = time.perf_counter()
         score = self.classifier.person_probability(feats)
         ms["cnn"] = (time.perf_counter() - t) * 1e3
-        member = labels >= 0
-        cnt = np.bincount(labels[member], minlength=k)
-        centroid = (
-            np.stack([np.bincount(labels[member], p[member, a], k) for a in range(3)], 1) / np.maximum(cnt, 1)[:, None]
+        # per cluster: count, centroid and the cues of re-identification, in one pass
+        has_i = "intensity" in points.dtype.names
+        cnt, centroid, hist, top, profile = kernels.cluster_summary(
+            p,
+            labels,
+            k,
+            points["intensity"] if has_i else np.zeros(0, np.float32),
+            seg.index,
+            np.zeros(0) if seg.height is None else seg.height,
+            np.asarray(INTENSITY_BANDS),
         )
         person = score > self.classifier.threshold
-        clusters = Clusters(seg.frame_labels(), boxes, centroid, cnt, feats, score, person)
-        intensity = points["intensity"][seg.index] if "intensity" in points.dtype.names else None
-        clusters.intensity_hist, clusters.top_m, clusters.profile = cluster_cues(labels, k, intensity, seg.height)
+        clusters = Clusters(seg.frame_labels(), boxes, centroid, cnt, feats, score, person, hist, top, profile)
         dets = [clusters.detection(i) for i in np.flatnonzero(person)]
         return DetectionOutput(dets, clusters, seg.ground, ms)

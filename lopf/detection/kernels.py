@@ -344,3 +344,62 @@ def above_ground(xyz, height, roi, ring, dist, dist_per_m, max_height, ground):
         if len(ring):
             out_ring[j] = ring[roi[i]]
     return out_xyz, out_h, out_roi, out_ring
+
+
+@njit(cache=True)
+def cluster_summary(xyz, labels, k, intensity, index, height, edges):
+    """Per cluster (labels 0..k-1, -1: none) of the points xyz: the count, the mean of the points, the share of
+    its points in each intensity band (edges: of the bands; intensity: of the frame's points, index: each
+    point's; empty: none, and the shares uniform), the top above the ground (height: of each point; empty:
+    none, and nan), and the mean intensity of the legs and the torso (points 0.2-0.8 and 1.0-1.5 m above the
+    ground; nan where fewer than 3 or unknown)."""
+    bands = len(edges) - 1
+    count = np.zeros(k, dtype=np.int64)
+    total = np.zeros((k, 3))
+    hist = np.zeros((k, bands))
+    top = np.full(k, -np.inf if len(height) else np.nan)
+    n_part = np.zeros((k, 2), dtype=np.int64)
+    sum_part = np.zeros((k, 2))
+    has_i, has_h = len(intensity) > 0, len(height) > 0
+    for i in range(len(labels)):
+        c = labels[i]
+        if c < 0:
+            continue
+        count[c] += 1
+        for a in range(3):
+            total[c, a] += xyz[i, a]
+        if has_h:
+            top[c] = max(top[c], height[i])
+        if has_i:
+            v = np.float64(intensity[index[i]])
+            band = bands - 1
+            if v == v:  # as numpy's searchsorted (right) puts nan past the last edge
+                band = 0
+                while band + 1 < bands and edges[band + 1] <= v:
+                    band += 1
+            hist[c, band] += 1.0
+            if has_h:
+                h = height[i]
+                j = 0 if 0.2 <= h < 0.8 else (1 if 1.0 <= h < 1.5 else -1)
+                if j >= 0:
+                    n_part[c, j] += 1
+                    sum_part[c, j] += v
+    centroid = np.empty((k, 3))
+    profile = np.full((k, 2), np.nan)
+    for c in range(k):
+        for a in range(3):
+            centroid[c, a] = total[c, a] / max(count[c], 1)
+        if has_i:
+            row = 0.0
+            for b in range(bands):
+                row += hist[c, b]
+            for b in range(bands):
+                hist[c, b] /= max(row, 1.0)
+            if has_h:
+                for j in range(2):
+                    if n_part[c, j] >= 3:
+                        profile[c, j] = sum_part[c, j] / n_part[c, j]
+        else:
+            for b in range(bands):
+                hist[c, b] = 1.0 / bands
+    return count, centroid, hist, top, profile
