@@ -15,7 +15,7 @@ def euclidean_clusters(xyz: np.ndarray, nb, tolerance_m: float, tolerance_per_m:
     max(tolerance_m, tolerance_per_m × range)."""
     if len(xyz) == 0:
         return np.zeros(0, dtype=np.int64)
-    tol = np.maximum(tolerance_m, tolerance_per_m * np.sqrt(np.einsum("ij,ij->i", xyz, xyz)))
+    tol = np.maximum(tolerance_m, tolerance_per_m * np.sqrt(nb.range2))
     return nb.components(tol).astype(np.int64)
 
 
@@ -101,9 +101,17 @@ class Clusterer:
         cnt = np.bincount(labels[labels >= 0]) if (labels >= 0).any() else np.zeros(0, dtype=np.int64)
         labels = compact(labels, (cnt >= self.min_points) & (cnt <= 2 * self.max_points))
         idx = np.flatnonzero(labels >= 0)
-        p, lab = np.ascontiguousarray(xyz[idx], dtype=np.float64), labels[idx]
+        p, lab = np.take(np.asarray(xyz, dtype=np.float64), idx, axis=0), labels[idx]
         k = int(lab.max()) + 1 if len(lab) else 0
         stats = ck.box_stats(p, lab, k)
+        # too wide for two people side by side (so never split) and for one: dropped now (walls, hedges)
+        wide = np.maximum(stats[4][:, 0] - stats[3][:, 0], stats[4][:, 1] - stats[3][:, 1])
+        never = wide > 2 * self.max_width + self.lam
+        if never.any():
+            keep = compact(lab, ~never)
+            idx, p, lab = idx[keep >= 0], p[keep >= 0], keep[keep >= 0]
+            k = int((~never).sum())
+            stats = tuple(a[~never] for a in stats)
         boxes = _boxes(stats)
         lab, k = self._split(p, lab, boxes, k)
         if k != len(boxes.yaw):

@@ -16,7 +16,20 @@ import numpy as np
 from lopf.detection import kernels
 
 
-class ScanNeighbourhood:
+class _Ranges:
+    """The squared range of each point, computed once for outlier removal and the clusters' tolerance."""
+
+    xyz: np.ndarray
+    _range2: np.ndarray | None = None
+
+    @property
+    def range2(self) -> np.ndarray:
+        if self._range2 is None:
+            self._range2 = np.einsum("ij,ij->i", self.xyz, self.xyz)
+        return self._range2
+
+
+class ScanNeighbourhood(_Ranges):
     """The points in a ring × column image. A cell holds its nearest point; others falling in the same cell (a
     second return) join the nearest point around when close enough. The loops over the image are compiled
     (lopf.detection.kernels)."""
@@ -84,7 +97,7 @@ class ScanNeighbourhood:
         )
 
 
-class TreeNeighbourhood:
+class TreeNeighbourhood(_Ranges):
     """For clouds without rings: the k nearest neighbours (a k-d tree) for outlier removal, and for clusters the
     Euclidean criterion itself, on a grid of small voxels (points sharing one are closer than any tolerance
     and join): voxels join when their centroids are closer than the tolerance, searched in bands of equal

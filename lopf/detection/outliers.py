@@ -29,7 +29,7 @@ class OutlierFilter:
         v = nb.mean_nn_distance(self.m)
         if self.relative:
             step = 2 * np.pi / getattr(nb, "cols", 1800)
-            v = v / np.sqrt(self.NOISE_M**2 + np.einsum("ij,ij->i", xyz, xyz) * step**2)
+            v = v / np.sqrt(self.NOISE_M**2 + nb.range2 * step**2)
         ok = np.isfinite(v)
         if ok.sum() < 3:
             return ok
