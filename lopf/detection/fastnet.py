@@ -1,11 +1,12 @@
-"""The detector network's forward pass in numpy, for inference on a CPU: the same function as LoPFNet, about
-three times faster than torch's own 3D convolutions on grids this small.
+"""The detector network's forward pass in numpy (and one numba loop), for inference on a CPU: the same function
+as LoPFNet, about three times faster than torch's own 3D convolutions on grids this small.
 
-Each 3 × 3 × 3 convolution is one matrix product: im2col (a fixed gather on the zero-padded grid) when it has
-fewer input than output channels, else the products of every voxel with every kernel tap first and a fixed
-gather-sum of the 27 taps after (np.take, whose result is contiguous; fancy indexing's is not). A stride-2
-transposed convolution is one product and a gather-sum of the at most 8 contributions each output voxel
-receives. All index tables depend only on the grid and are built once.
+Each 3 × 3 × 3 convolution is one matrix product: im2col (a fixed gather on the zero-padded grid, four clusters
+at a time so that it stays in the core's cache) when it has fewer input than output channels, else the products
+of every voxel with every kernel tap first and a fixed gather-sum of the 27 taps after (np.take, whose result is
+contiguous; fancy indexing's is not). A stride-2 transposed convolution is one product and a compiled sum of the
+at most 8 contributions each output voxel receives, with its bias and ReLU. All index tables depend only on the
+grid and are built once.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 from functools import cache
 
 import numpy as np
+from numba import njit
 
 
 @cache
@@ -28,8 +30,8 @@ def _conv_taps(shape: tuple[int, int, int]) -> np.ndarray:
 @cache
 def _up_taps(shape_in: tuple[int, int, int]) -> np.ndarray:
     """For ConvTranspose3d(k=3, stride=2, padding=1, output_padding=1): (V_out, 8) index into the flattened
-    (V_in × 27 + 1) products of the input voxels with the kernel taps that land on each output voxel; the
-    last entry (V_in × 27) is a zero."""
+    (V_in × 27) products of the input voxels with the kernel taps that land on each output voxel; V_in × 27
+    where fewer than 8 do."""
     X, Y, Z = shape_in
     zero = X * Y * Z * 27
     out = np.full((2 * X * 2 * Y * 2 * Z, 8), zero, dtype=np.int64)
@@ -60,6 +62,27 @@ def _pad(x: np.ndarray) -> np.ndarray:
     p = np.zeros((b, X + 2, Y + 2, Z + 2, c), dtype=x.dtype)
     p[:, 1:-1, 1:-1, 1:-1] = x
     return p.reshape(b, -1, c)
+
+
+@njit(cache=True)
+def _up_sum(prod, up, bias):
+    """(B, V_in × 27, C) products of the input voxels with the kernel taps -> (B, V_out, C): bias + the at
+    most 8 products landing on each output voxel (up; the index V_in × 27 means none), then ReLU."""
+    B, n, C = prod.shape
+    V = up.shape[0]
+    out = np.empty((B, V, C), dtype=prod.dtype)
+    for b in range(B):
+        for v in range(V):
+            for c in range(C):
+                out[b, v, c] = bias[c]
+            for j in range(up.shape[1]):
+                e = up[v, j]
+                if e < n:
+                    for c in range(C):
+                        out[b, v, c] += prod[b, e, c]
+            for c in range(C):
+                out[b, v, c] = max(out[b, v, c], 0.0)
+    return out
 
 
 class FastLoPFNet:
@@ -93,7 +116,9 @@ class FastLoPFNet:
             if f"{k}.weight" in sd
         }
 
-    def _conv(self, x: np.ndarray, name: str) -> np.ndarray:
+    CHUNK = 4  # clusters whose im2col matrix goes to one product: it stays in the core's cache
+
+    def _conv(self, x: np.ndarray, name: str, relu: bool = True) -> np.ndarray:
         w_col, w_taps, bias, cin, cout = self.w[name]
         b, X, Y, Z, _ = x.shape
         taps = _conv_taps((X, Y, Z))
@@ -102,20 +127,24 @@ class FastLoPFNet:
             prod = (flat.reshape(-1, cin) @ w_taps).reshape(b, -1)
             y = _sum_last(np.take(prod, taps * 27 + np.arange(27), axis=1)).reshape(-1, 1)
         elif cin <= cout:
-            y = np.take(flat, taps, axis=1).reshape(b * X * Y * Z, 27 * cin) @ w_col
+            v = X * Y * Z
+            y = np.empty((b * v, cout), np.float32)
+            for s in range(0, b, self.CHUNK):
+                col = np.take(flat[s : s + self.CHUNK], taps, axis=1).reshape(-1, 27 * cin)
+                np.matmul(col, w_col, out=y[s * v : (s + self.CHUNK) * v])
         else:  # every voxel × every tap, channels first, so that the 27-tap sum runs along the last axis
             prod = (flat.reshape(-1, cin) @ w_taps).reshape(b, -1, cout).transpose(0, 2, 1).copy()
             pick = taps * 27 + np.arange(27)  # tap t of output voxel v reads input voxel taps[v, t]
             y = _sum_last(np.take(prod, pick, axis=2)).transpose(0, 2, 1).reshape(-1, cout)
-        return (y + bias).reshape(b, X, Y, Z, cout)
+        y += bias
+        return (np.maximum(y, 0, out=y) if relu else y).reshape(b, X, Y, Z, cout)
 
     def _up(self, x: np.ndarray, name: str) -> np.ndarray:
+        """The transposed convolution, then ReLU."""
         w, bias, cout = self.w[name]
         b, X, Y, Z, cin = x.shape
-        prod = np.zeros((b, cout, X * Y * Z * 27 + 1), np.float32)  # channels first; the last entry stays 0
-        prod[:, :, :-1] = (x.reshape(-1, cin) @ w).reshape(b, -1, cout).transpose(0, 2, 1)
-        y = _sum_last(np.take(prod, _up_taps((X, Y, Z)), axis=2)).transpose(0, 2, 1) + bias
-        return y.reshape(b, 2 * X, 2 * Y, 2 * Z, cout)
+        prod = (np.ascontiguousarray(x).reshape(-1, cin) @ w).reshape(b, -1, cout)
+        return _up_sum(prod, _up_taps((X, Y, Z)), bias).reshape(b, 2 * X, 2 * Y, 2 * Z, cout)
 
     @staticmethod
     def _pool(x: np.ndarray) -> np.ndarray:
@@ -136,14 +165,13 @@ class FastLoPFNet:
         if self.use_2d:
             parts.append(np.maximum(self._dense(x2d, "branch_2d.0"), 0))
         if self.use_3d:
-            relu = lambda v: np.maximum(v, 0)  # noqa: E731
-            a = relu(self._conv(x3d[..., None], "c1"))
-            b = relu(self._conv(self._pool(a), "c2"))
-            c = relu(self._conv(self._pool(b), "c3"))
-            u = relu(self._up(c, "u1"))
-            u = relu(self._up(np.concatenate([u, b], axis=4), "u2"))
-            u = relu(self._conv(np.concatenate([u, a], axis=4), "c4"))
-            u = 0.5 + 0.5 * np.tanh(0.5 * self._conv(u, "c5"))  # the sigmoid, without overflow
+            a = self._conv(x3d[..., None], "c1")
+            b = self._conv(self._pool(a), "c2")
+            c = self._conv(self._pool(b), "c3")
+            u = self._up(c, "u1")
+            u = self._up(np.concatenate([u, b], axis=4), "u2")
+            u = self._conv(np.concatenate([u, a], axis=4), "c4")
+            u = 0.5 + 0.5 * np.tanh(0.5 * self._conv(u, "c5", relu=False))  # the sigmoid, without overflow
             # torch flattens (C=1, X, Y, Z) in the same order as (X, Y, Z, C=1)
-            parts.append(relu(self._dense(u.reshape(len(u), -1), "branch_3d.dense")))
+            parts.append(np.maximum(self._dense(u.reshape(len(u), -1), "branch_3d.dense"), 0))
         return self._dense(np.concatenate(parts, axis=1), "head")
