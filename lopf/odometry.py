@@ -351,13 +351,37 @@ def _registration_child(conn, cfg: dict, start) -> None:
 
 
 def scaled_motion(delta: np.ndarray, f: float) -> np.ndarray:
-    """The rigid motion delta applied f times (f may be fractional): its rotation vector and translation scaled."""
-    from scipy.spatial.transform import Rotation
-
+    """The rigid motion delta applied f times (f may be fractional): its rotation vector and translation scaled.
+    Closed form (Rodrigues): it runs on every frame of lopf live, where scipy's Rotation took 0.23 ms."""
     out = np.eye(4)
-    out[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(delta[:3, :3]).as_rotvec() * f).as_matrix()
+    out[:3, :3] = _rotation_exp(_rotation_log(delta[:3, :3]) * f)
     out[:3, 3] = delta[:3, 3] * f
     return out
+
+
+def _rotation_log(R: np.ndarray) -> np.ndarray:
+    """The rotation vector of the rotation matrix R."""
+    angle = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-6:
+        return 0.5 * vee  # sin(angle) / angle -> 1
+    if np.pi - angle < 1e-3:  # near a half turn the antisymmetric part vanishes: the axis from the symmetric
+        B = ((R + R.T) / 2.0 - np.cos(angle) * np.eye(3)) / (1.0 - np.cos(angle))  # = axis axisᵀ
+        axis = B[int(np.argmax(np.diag(B)))]
+        axis = axis / np.linalg.norm(axis)
+        sign = 1.0 if axis @ vee >= 0 else -1.0
+        return sign * angle * axis
+    return angle / (2.0 * np.sin(angle)) * vee
+
+
+def _rotation_exp(w: np.ndarray) -> np.ndarray:
+    """The rotation matrix of the rotation vector w."""
+    angle = float(np.sqrt(w @ w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if angle < 1e-9:
+        return np.eye(3) + K
+    K /= angle
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 
 
 def _rigid(T: np.ndarray) -> np.ndarray:

@@ -354,6 +354,26 @@ def test_odometry_in_its_own_process_predicts_and_survives_its_death():
     assert not reg._proc.is_alive()
 
 
+def test_scaled_motion_is_the_rotation_vector_scaled():
+    from scipy.spatial.transform import Rotation
+
+    from lopf.odometry import scaled_motion
+
+    rng = np.random.default_rng(0)
+    for i in range(300):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        angle = (rng.uniform(0, 1e-7), np.pi - rng.uniform(0, 2e-3), rng.uniform(0, np.pi))[i % 3]
+        delta = np.eye(4)
+        delta[:3, :3] = Rotation.from_rotvec(axis * angle).as_matrix()
+        delta[:3, 3] = rng.normal(size=3)
+        f = rng.uniform(-1, 2)
+        want = np.eye(4)
+        want[:3, :3] = Rotation.from_rotvec(Rotation.from_matrix(delta[:3, :3]).as_rotvec() * f).as_matrix()
+        want[:3, 3] = delta[:3, 3] * f
+        np.testing.assert_allclose(scaled_motion(delta, f), want, atol=1e-8)
+
+
 def test_odometry_hand_over_can_wait_until_the_command_is_sent():
     """lopf live's order: the pose is predicted, the command goes out, then the frame goes to the odometry
     process; the poses are those of handing over at once."""
