@@ -357,9 +357,11 @@ class LiveOptions:
 
 
 def warm_up(cfg, decoder: PacketDecoder | None = None) -> None:
-    """One detection on a synthetic scan with a throwaway detector, and a synthetic packet through `decoder`:
-    the first real rotation then costs what the next ones do (no compilation, no loading on the clock)."""
+    """One detection and corridor check on a synthetic scan with a throwaway detector, and a synthetic packet
+    through `decoder`: the first real rotation then costs what the next ones do (no compilation, no loading on
+    the clock; a compilation there took about a second, and rotations were dropped)."""
     from lopf.detection.detector import Detector
+    from lopf.following.controller import obstacle_in_corridor
     from lopf.points import make_points
 
     rng = np.random.default_rng(0)
@@ -369,7 +371,8 @@ def warm_up(cfg, decoder: PacketDecoder | None = None) -> None:
     r = rng.uniform(2, 20, len(az))
     xyz = np.stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)], 1)
     points = make_points(xyz, intensity=rng.uniform(0, 100, len(az)).astype(np.float32), ring=ring)
-    Detector.from_config(cfg).detect(points)
+    ground = Detector.from_config(cfg).detect(points).ground
+    obstacle_in_corridor(points, ground, cfg.following, np.zeros(2))
     if decoder is not None:
         packet = encode_packets(decoder.sensor, np.arange(12) * 20.0, np.full((12, 32), 5.0), np.zeros((12, 32)), [0])
         decoder.decode(Rotation(index=0, packets=packet, stamps_ns=[0]))
