@@ -338,3 +338,32 @@ def test_shipped_checkpoint_is_small_and_describes_itself():
     assert path.stat().st_size < 3e6
     clf = Classifier.load()
     assert clf.spec.grid == (8, 8, 4) and clf.meta["clusters"] > 20_000 and clf.meta["test"]["accuracy"] > 0.9
+
+
+def test_cluster_summary_gives_counts_centroids_and_the_cues_of_each_cluster():
+    from lopf.detection.kernels import cluster_summary
+    from lopf.types import INTENSITY_BANDS
+
+    rng = np.random.default_rng(0)
+    n = 300
+    xyz = rng.uniform(-1, 1, (n, 3))
+    labels = np.r_[np.zeros(120), np.ones(100), -np.ones(80)].astype(np.int64)
+    height = rng.uniform(0, 2, n)
+    frame_intensity = rng.uniform(0, 150, 400).astype(np.float32)  # of the frame's points
+    index = rng.permutation(400)[:n]  # each point's index in the frame
+    frame_intensity[index[3]] = np.nan
+    edges = np.asarray(INTENSITY_BANDS)
+    cnt, centroid, hist, top, profile = cluster_summary(xyz, labels, 2, frame_intensity, index, height, edges)
+    for c in (0, 1):
+        m = labels == c
+        inten, h = frame_intensity[index[m]].astype(np.float64), height[m]
+        assert cnt[c] == m.sum() and top[c] == h.max()
+        np.testing.assert_allclose(centroid[c], xyz[m].mean(axis=0))
+        band = np.clip(np.searchsorted(edges, inten, side="right") - 1, 0, len(edges) - 2)  # nan: the last band
+        np.testing.assert_allclose(hist[c], np.bincount(band, minlength=len(edges) - 1) / m.sum())
+        for j, (lo, hi) in enumerate(((0.2, 0.8), (1.0, 1.5))):
+            part = inten[(h >= lo) & (h < hi)]
+            np.testing.assert_allclose(profile[c, j], part.mean() if len(part) >= 3 else np.nan)
+    # without intensities and without a ground plane: uniform bands, no top, no profile
+    _, _, hist, top, profile = cluster_summary(xyz, labels, 2, np.zeros(0, np.float32), index, np.zeros(0), edges)
+    assert np.allclose(hist, 1 / (len(edges) - 1)) and np.isnan(top).all() and np.isnan(profile).all()
