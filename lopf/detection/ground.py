@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from lopf.detection.kernels import on_ground
+
 
 class GroundPlane:
     """plane = (n, d) with n · p + d = 0, n pointing up; height of p above the ground = n · p + d."""
@@ -146,5 +148,5 @@ def _close_moments(pts, n, d, dist):
 def _below(xyz, height, dist, dist_per_m):
     out = np.empty(len(xyz), dtype=np.bool_)
     for i in range(len(xyz)):
-        out[i] = height[i] < dist + dist_per_m * np.sqrt(xyz[i, 0] ** 2 + xyz[i, 1] ** 2)
+        out[i] = on_ground(height[i], xyz[i, 0], xyz[i, 1], dist, dist_per_m)
     return out

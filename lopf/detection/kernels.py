@@ -318,6 +318,13 @@ def region_of_interest(x, y, z, min_range, max_range):
     return idx[:m], xyz[:m]
 
 
+@njit(cache=True, inline="always")
+def on_ground(height, x, y, dist, dist_per_m):
+    """Whether a point this high above the ground plane is on it (or under it): within a tolerance that grows
+    with the horizontal range."""
+    return height < dist + dist_per_m * np.sqrt(x * x + y * y)
+
+
 @njit(cache=True)
 def above_ground(xyz, height, roi, ring, dist, dist_per_m, max_height, ground):
     """The points above the ground plane and at most max_height over it: their xyz, heights, frame indices
@@ -327,7 +334,7 @@ def above_ground(xyz, height, roi, ring, dist, dist_per_m, max_height, ground):
     keep = np.empty(n, dtype=np.int64)
     m = 0
     for i in range(n):
-        if height[i] < dist + dist_per_m * np.sqrt(xyz[i, 0] ** 2 + xyz[i, 1] ** 2):
+        if on_ground(height[i], xyz[i, 0], xyz[i, 1], dist, dist_per_m):
             ground[roi[i]] = True
         elif height[i] <= max_height:
             keep[m] = i
