@@ -29,6 +29,8 @@ def obstacle_in_corridor(xyz: np.ndarray, ground: np.ndarray | None, cfg, target
     if cfg.corridor_length_m <= 0 or len(xyz) == 0:
         return False
     x, y, z = (xyz[f] for f in "xyz") if xyz.dtype.names else (xyz[:, 0], xyz[:, 1], xyz[:, 2])
+    if ground is not None and len(ground) != len(x):
+        raise ValueError(f"corridor check: {len(ground)} ground flags for {len(x)} points")
     no_ground = np.zeros(0, dtype=bool)
     target = (np.inf, np.inf) if target_xy is None else (float(target_xy[0]), float(target_xy[1]))
     count = _count_in_corridor(
