@@ -2,17 +2,19 @@
 
 Two processes. The receiver owns the sockets: it reads every datagram as it arrives (data packets, and position
 packets when a position port is open), counts foreign and malformed ones, counts packets the sensor sent that
-never arrived (from the gaps in the packets' µs stamps), assembles rotations and puts each whole rotation in a
-queue of `queue_rotations`; when the pipeline falls behind, the oldest whole rotation is dropped and counted.
-The receiver is a process of its own so that the pipeline's Python never delays a read (a thread would wait
-for the interpreter lock at every packet). The pipeline (the caller's process) takes rotations, decodes them,
-runs the Follower, sends each command as one JSON datagram `{stamp_ns, v_mps, w_radps, target_id, state,
-reason}` and writes the results folder. A watchdog
-sends a stop whenever no rotation has come for `following.stale_s`; the end of the run sends a final stop.
+never arrived (from the gaps in the packets' µs stamps), assembles rotations, decodes each as its packets come
+(so that only the last few are left when it ends), and puts each whole rotation in a queue of
+`queue_rotations`; when the pipeline falls behind, the oldest whole rotation is dropped and counted. The
+receiver is a process of its own so that the pipeline's Python never delays a read (a thread would wait for the
+interpreter lock at every packet). A rotation's points reach the pipeline through shared memory. The pipeline
+(the caller's process) takes rotations, runs the Follower, sends each command as one JSON datagram `{stamp_ns,
+v_mps, w_radps, target_id, state, reason}` and writes the results folder. A watchdog sends a stop whenever no
+rotation has come for `following.stale_s`; the end of the run sends a final stop.
 """
 
 from __future__ import annotations
 
+import ctypes
 import errno
 import json
 import logging
@@ -23,7 +25,7 @@ import sys
 import threading
 import time
 from collections import Counter, deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,14 +33,17 @@ import numpy as np
 from lopf.errors import LopfError
 from lopf.io.velodyne import (
     PACKET_SIZE,
+    POINT_DTYPE,
     RETURN_MODE_NAMES,
     PacketDecoder,
     Rotation,
     RotationAssembler,
+    StreamDecoder,
     encode_packets,
     packet_problem,
 )
-from lopf.types import Command, CommandReason
+from lopf.sensors import Sensor
+from lopf.types import Command, CommandReason, Frame
 
 log = logging.getLogger(__name__)
 
@@ -123,13 +128,91 @@ class LiveStats:
         }
 
 
+@dataclass
+class Received:
+    """A rotation from the receiving process: its Frame (the points wait in slot `slot` until taken, when
+    one is given), how many packets it had, and when its last packet came (ns, the clock of time.time_ns)."""
+
+    frame: Frame
+    packets: int
+    last_packet_ns: int
+    slot: int = -1
+    n_points: int = 0
+
+
+class Slots:
+    """Shared memory for rotations' points on their way from the receiving process to the pipeline's: `n` slots
+    of `capacity` points, each with a flag (1: written, not yet taken). Taking a rotation's points is one copy
+    of their bytes (0.03 ms for a VLP-16 rotation; pickling them through the pipe took 1 ms, and a structured
+    array copies field by field, slowly). A rotation that finds no slot free, or too many points for one, goes
+    through the pipe."""
+
+    def __init__(self, ctx, n: int, capacity: int):
+        self.n, self.capacity = n, capacity
+        self.raw = ctx.RawArray(ctypes.c_uint8, 64 + n * capacity * POINT_DTYPE.itemsize)
+        self._map()
+
+    def _map(self) -> None:
+        buf = np.frombuffer(self.raw, dtype=np.uint8)
+        self.flags = buf[: self.n]
+        self.data = buf[64:].reshape(self.n, -1)
+
+    def __getstate__(self):
+        return {"n": self.n, "capacity": self.capacity, "raw": self.raw}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._map()
+
+    def put(self, points: np.ndarray) -> int:
+        """The slot now holding `points`, or -1 when none is free or they do not fit."""
+        if len(points) > self.capacity:
+            return -1
+        free = np.flatnonzero(self.flags == 0)
+        if not len(free):
+            return -1
+        j = int(free[0])
+        self.data[j, : points.nbytes] = np.ascontiguousarray(points).view(np.uint8)
+        self.flags[j] = 1
+        return j
+
+    def take(self, j: int, n: int) -> np.ndarray:
+        points = self.data[j, : n * POINT_DTYPE.itemsize].copy().view(POINT_DTYPE)
+        self.flags[j] = 0
+        return points
+
+    def release(self, j: int) -> None:
+        if j >= 0:
+            self.flags[j] = 0
+
+
+def synthetic_rotation(sensor: Sensor) -> Rotation:
+    """One packet of returns at 5 m, as one rotation (for warming the decoder up)."""
+    packet = encode_packets(sensor, np.arange(12) * 20.0, np.full((12, 32), 5.0), np.zeros((12, 32)), [0])
+    return Rotation(index=0, packets=packet, stamps_ns=[0])
+
+
 class _Receiving:
     """The receiving side, run in its own process: reads the sockets as fast as packets come (no lock shared
-    with the pipeline), counts, assembles rotations and sends each whole rotation to the pipeline's process."""
+    with the pipeline), counts, assembles and decodes rotations and sends each whole rotation to the pipeline's
+    process."""
 
-    def __init__(self, data: socket.socket, position: socket.socket | None, conn, stop_event, maxlen: int):
+    def __init__(
+        self,
+        data: socket.socket,
+        position: socket.socket | None,
+        conn,
+        stop_event,
+        maxlen: int,
+        sensor: Sensor,
+        return_mode: str,
+        slots: Slots,
+    ):
         self.data, self.position, self.conn, self.stop_event = data, position, conn, stop_event
         data.settimeout(0.05)  # a socket handed to another process comes without its timeout
+        self.decoder = PacketDecoder(sensor, return_mode, warn=False)  # the pipeline warns, from the stats
+        self.stream = StreamDecoder(self.decoder)
+        self.slots = slots
         self.stats = {
             "packets": 0,
             "position_packets": 0,
@@ -138,6 +221,7 @@ class _Receiving:
             "return_modes": [],
             "dropped_rotations": 0,
             "rotations": 0,
+            "products": [],
         }
         self.rotation_packets: list[int] = []  # packets of each rotation assembled (sent with the last stats)
         # rotations waiting for the pipeline: the newest `maxlen`, handed over by a thread so that reading the
@@ -171,6 +255,7 @@ class _Receiving:
         view = memoryview(buf)
         handover = threading.Thread(target=self._handover, daemon=True)
         handover.start()
+        StreamDecoder(self.decoder).finish(synthetic_rotation(self.decoder.sensor))  # compiled before the stream
         self.conn.send(("ready",))
         try:
             while not self.stop_event.is_set():
@@ -198,12 +283,18 @@ class _Receiving:
             handover.join(timeout=2.0)
 
     def _snapshot(self) -> dict:
-        return {**self.stats, "ignored": dict(self.stats["ignored"]), "return_modes": list(self.stats["return_modes"])}
+        return {
+            **self.stats,
+            "ignored": dict(self.stats["ignored"]),
+            "return_modes": list(self.stats["return_modes"]),
+            "products": sorted(self.decoder.product_warned),
+        }
 
     def _put(self, item, rotation: bool = False) -> None:
         with self.cv:
             if rotation and sum(1 for i in self.out if i[0] == "rotation") >= self.maxlen:
                 k = next(j for j, i in enumerate(self.out) if i[0] == "rotation")
+                self.slots.release(self.out[k][1].slot)
                 del self.out[k]
                 self.stats["dropped_rotations"] += 1
             self.out.append(item)
@@ -231,6 +322,10 @@ class _Receiving:
         rot = self.assembler.add(payload, recv_ns)
         if rot is not None:
             self._send(rot)
+        try:  # decode the rotation begun while its packets come (a failure shows when it ends)
+            self.stream.update(self.assembler.current)
+        except Exception:  # noqa: BLE001
+            pass
 
     def _count_lost(self, stamp_us: int) -> None:
         last, self._last_us = self._last_us, stamp_us
@@ -249,25 +344,49 @@ class _Receiving:
     def _send(self, rot: Rotation) -> None:
         self.stats["rotations"] += 1
         self.rotation_packets.append(len(rot.packets))
-        self._put(("rotation", rot, self._snapshot()), rotation=True)
+        try:
+            frame = self.stream.finish(rot)
+        except Exception as err:  # noqa: BLE001 - a bad rotation must not end the run
+            why = "undecodable rotation"
+            self.stats["ignored"][why] = self.stats["ignored"].get(why, 0) + 1
+            self._put(("warning", f"rotation {rot.index} not decoded: {type(err).__name__}: {err}"))
+            return
+        n, slot = len(frame), self.slots.put(frame.points)
+        if slot >= 0:  # the points go through shared memory, the rest through the pipe
+            frame = replace(frame, points=frame.points[:0])
+        item = Received(frame, len(rot.packets), rot.stamps_ns[-1], slot, n)
+        self._put(("rotation", item, self._snapshot()), rotation=True)
 
 
-def _receive(data, position, conn, stop_event, maxlen) -> None:
-    _Receiving(data, position, conn, stop_event, maxlen).run()
+def _receive(*args) -> None:
+    _Receiving(*args).run()
 
 
 class Receiver:
-    """The pipeline's side of the receiving process: whole rotations, the oldest dropped beyond `maxlen`."""
+    """The pipeline's side of the receiving process: whole decoded rotations, the oldest dropped beyond
+    `maxlen`; `decoder` warns of packets of another sensor model."""
 
-    def __init__(self, data: socket.socket, position: socket.socket | None, stats: LiveStats, maxlen: int = 2):
+    SLOT_POINTS = 120_000  # a VLP-16 at 5 Hz in dual-return mode gives about 115,000 points a rotation
+
+    def __init__(
+        self,
+        data: socket.socket,
+        position: socket.socket | None,
+        stats: LiveStats,
+        decoder: PacketDecoder,
+        maxlen: int = 2,
+    ):
         ctx = mp.get_context("spawn")  # a fresh interpreter: nothing of the pipeline (threads, locks) is shared
-        self.stats, self.maxlen = stats, maxlen
-        self.queue: deque[Rotation] = deque()
+        self.stats, self.maxlen, self.decoder = stats, maxlen, decoder
+        self.queue: deque[Received] = deque()
         self.error: str | None = None
         self.parent_dropped = 0
         self._conn, child = ctx.Pipe(duplex=False)
         self._stop = ctx.Event()
-        self._proc = ctx.Process(target=_receive, args=(data, position, child, self._stop, maxlen), daemon=True)
+        # slots for the rotations queued at either end and one on its way (more wait in the pipe)
+        self.slots = Slots(ctx, min(2 * maxlen + 1, 8), self.SLOT_POINTS)
+        args = (data, position, child, self._stop, maxlen, decoder.sensor, decoder.return_mode, self.slots)
+        self._proc = ctx.Process(target=_receive, args=args, daemon=True)
         self._child = child
 
     def start(self, timeout: float = 30.0) -> None:
@@ -287,6 +406,7 @@ class Receiver:
             s.rotation_packets = snap["rotation_packets"]
         s.ignored = Counter(snap["ignored"])
         s.return_modes = set(snap["return_modes"])
+        self.decoder.note_products(snap["products"])
 
     def _drain(self, timeout: float) -> None:
         try:
@@ -294,13 +414,19 @@ class Receiver:
             while ready:
                 msg = self._conn.recv()
                 if msg[0] == "rotation":
+                    item = msg[1]
+                    if item.slot >= 0:  # copy the points out and free the slot at once
+                        item.frame.points = self.slots.take(item.slot, item.n_points)
+                        item.slot = -1
                     if len(self.queue) >= self.maxlen:
                         self.queue.popleft()
                         self.parent_dropped += 1
-                    self.queue.append(msg[1])
+                    self.queue.append(item)
                     self._merge(msg[2])
                 elif msg[0] == "stats":
                     self._merge(msg[1])
+                elif msg[0] == "warning":
+                    log.warning("%s", msg[1])
                 else:
                     self.error = msg[1]
                 ready = self._conn.poll(0)
@@ -308,7 +434,7 @@ class Receiver:
             if self.error is None and not self._stop.is_set():
                 self.error = "the receiving process ended"
 
-    def take(self, timeout: float) -> Rotation | None:
+    def take(self, timeout: float) -> Received | None:
         """The oldest rotation kept (after taking in all that arrived), or None after `timeout`."""
         self._drain(0 if self.queue else timeout)
         return self.queue.popleft() if self.queue else None
@@ -356,10 +482,10 @@ class LiveOptions:
     status: bool = True
 
 
-def warm_up(cfg, decoder: PacketDecoder | None = None) -> None:
-    """One detection and corridor check on a synthetic scan with a throwaway detector, and a synthetic packet
-    through `decoder`: the first real rotation then costs what the next ones do (no compilation, no loading on
-    the clock; a compilation there took about a second, and rotations were dropped)."""
+def warm_up(cfg) -> None:
+    """One detection and corridor check on a synthetic scan with a throwaway detector: the first real rotation
+    then costs what the next ones do (no compilation, no loading on the clock; a compilation there took about a
+    second, and rotations were dropped). The receiving process warms its decoder up itself."""
     from lopf.detection.detector import Detector
     from lopf.following.controller import obstacle_in_corridor
     from lopf.points import make_points
@@ -373,9 +499,6 @@ def warm_up(cfg, decoder: PacketDecoder | None = None) -> None:
     points = make_points(xyz, intensity=rng.uniform(0, 100, len(az)).astype(np.float32), ring=ring)
     ground = Detector.from_config(cfg).detect(points).ground
     obstacle_in_corridor(points, ground, cfg.following, np.zeros(2))
-    if decoder is not None:
-        packet = encode_packets(decoder.sensor, np.arange(12) * 20.0, np.full((12, 32), 5.0), np.zeros((12, 32)), [0])
-        decoder.decode(Rotation(index=0, packets=packet, stamps_ns=[0]))
 
 
 class LiveRun:
@@ -404,12 +527,12 @@ class LiveRun:
             except LiveError as err:
                 log.warning("%s; going on without position packets", err)
         sender = CommandSender(*opt.cmd)
-        receiver = Receiver(data, position, stats, opt.queue_rotations)
+        decoder = PacketDecoder(self.sensor, self.cfg.source.return_mode)  # decoding is the receiving process's
+        receiver = Receiver(data, position, stats, decoder, opt.queue_rotations)
         receiver.start()
-        decoder = PacketDecoder(self.sensor, self.cfg.source.return_mode)
         follower = Follower.from_config(self.cfg)
         follower.odometry.defer_hand_over()  # a rotation goes to the odometry process once its command is sent
-        warm_up(self.cfg, decoder)  # compile and load everything before the first rotation comes
+        warm_up(self.cfg)  # compile and load everything before the first rotation comes
         writer = ResultsWriter(self.folder, dump_config(self.cfg), Follower.STAGES)
         viz = make_visualizer(self.rrd, self.cfg.viz)
         stale_s = self.cfg.following.stale_s
@@ -425,24 +548,19 @@ class LiveRun:
                     break
                 if receiver.error is not None:
                     raise LiveError(f"receiving stopped: {receiver.error}")
-                rot = receiver.take(0.05)
-                if rot is None:
+                got = receiver.take(0.05)
+                if got is None:
                     if time.monotonic() - last_rotation > stale_s:  # the watchdog
                         cmd = Command(time.time_ns(), 0.0, 0.0, CommandReason.STALE_DATA, tid, state)
                         stats.watchdog_stops += 1
                         stats.commands_sent += sender.send(cmd)
                 else:
                     last_rotation = time.monotonic()
-                    try:
-                        frame = decoder.decode(rot)  # its index is the rotation's, as offline
-                    except Exception as err:  # noqa: BLE001 - a bad rotation must not end the run
-                        stats.ignored["undecodable rotation"] += 1
-                        log.warning("rotation %d not decoded: %s", rot.index, err)
-                        continue
+                    frame = got.frame  # its index is the rotation's, as offline
                     result = follower.step(frame, now_ns=time.time_ns())
                     cmd = result.command
                     stats.commands_sent += sender.send(cmd)
-                    stats.latency_ms.append((time.time_ns() - rot.stamps_ns[-1]) * 1e-6)
+                    stats.latency_ms.append((time.time_ns() - got.last_packet_ns) * 1e-6)
                     follower.odometry.hand_over()
                     stats.processed += 1
                     state, tid = result.target.status.value, result.target.target_id

@@ -16,7 +16,8 @@ from test_cli import read_csv
 from conftest import run_lopf, shared
 from lopf.config import load_config
 from lopf.io.pcap import PcapSource, iter_udp
-from lopf.live import LiveError, LiveOptions, LiveRun, open_udp, parse_host_port
+from lopf.io.velodyne import PacketDecoder
+from lopf.live import LiveError, LiveOptions, LiveRun, LiveStats, Receiver, open_udp, parse_host_port
 from lopf.replay import replay
 from lopf.sensors import get_sensor
 from lopf.sim.record import record
@@ -102,6 +103,37 @@ def test_replayed_capture_decodes_as_offline_and_commands_arrive(tmp_path: Path,
     assert len(cmds) >= len(rows) and cmds[-1]["reason"] == "stopped"
     assert set(cmds[0]) == {"stamp_ns", "v_mps", "w_radps", "target_id", "state", "reason"}
     assert json.loads((folder / "metrics.json").read_text())["live"]["rotations"] == len(packets)
+
+
+@pytest.mark.parametrize("slot_points", [Receiver.SLOT_POINTS, 10])
+def test_the_receiving_process_hands_over_the_rotations_decoded_as_offline(monkeypatch, slot_points: int):
+    """Decoded while their packets come, handed over through shared memory (or, with slots too small for a
+    rotation, through the pipe): the offline decoding's points, bit for bit (stamped when they came)."""
+    path = shared(VELOVIEW)
+    sensor = get_sensor("vlp16", packets=True)
+    src = PcapSource(path, sensor)
+    rotations, whole = list(src.rotations()), list(src.frames())
+    monkeypatch.setattr(Receiver, "SLOT_POINTS", slot_points)
+    port = free_port()
+    data = open_udp("127.0.0.1", port, "data packets")
+    receiver = Receiver(data, None, LiveStats(), PacketDecoder(sensor), maxlen=len(whole))  # none dropped
+    receiver.start()
+    got = []
+    try:
+        replay(path, f"127.0.0.1:{port}", rate=2.0)
+        deadline = time.monotonic() + 10
+        while len(got) < len(whole) and time.monotonic() < deadline:
+            if (item := receiver.take(0.2)) is not None:
+                got.append(item)
+    finally:
+        receiver.stop()
+        data.close()
+    assert [g.frame.index for g in got] == [f.index for f in whole]
+    assert [g.packets for g in got] == [len(r.packets) for r in rotations]
+    for g, f in zip(got, whole, strict=True):
+        assert g.frame.points.dtype == f.points.dtype and g.frame.points.tobytes() == f.points.tobytes()
+    assert np.all(np.diff([g.frame.stamp_ns for g in got]) > 0)
+    assert receiver.decoder.product_warned == {0x21}  # the capture's HDL-32E byte, noted from the stats
 
 
 def test_garbage_does_not_stop_it_and_the_watchdog_stops_the_robot(tmp_path: Path):

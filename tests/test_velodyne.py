@@ -10,7 +10,16 @@ from conftest import shared
 from lopf.io import open_source
 from lopf.io.bag import BagSource
 from lopf.io.pcap import PcapSource
-from lopf.io.velodyne import DUAL, LAST, STRONGEST, PacketDecoder, assemble, encode_packets
+from lopf.io.velodyne import (
+    DUAL,
+    LAST,
+    STRONGEST,
+    PacketDecoder,
+    RotationAssembler,
+    StreamDecoder,
+    assemble,
+    encode_packets,
+)
 from lopf.sensors import HDL32E, VLP16, VLP32C, get_sensor
 
 
@@ -121,6 +130,40 @@ def test_dual_return_bag_matches_velodyne_decoder():
         xa = np.stack([a["x"], a["y"], a["z"]], 1)
         xb = np.stack([b["x"], b["y"], b["z"]], 1)
         assert cKDTree(xb).query(xa)[0].max() < 0.01 and cKDTree(xa).query(xb)[0].max() < 0.01
+
+
+def stream_decoded(decoder: PacketDecoder, packets, chunk: int):
+    """Frames as lopf live makes them: each rotation decoded while it is assembled, packet by packet."""
+    asm, stream, out = RotationAssembler(), StreamDecoder(decoder, chunk), []
+    for payload, stamp_ns in packets:
+        done = asm.add(payload, stamp_ns)
+        if done is not None:
+            out.append(stream.finish(done))
+        stream.update(asm.current)
+    last = asm.finish()
+    return out + ([stream.finish(last)] if last is not None else [])
+
+
+@pytest.mark.parametrize("chunk", [1, 8])
+def test_rotations_decoded_as_their_packets_come_are_the_rotations_decoded_whole(chunk):
+    """Real captures (single and dual return, VLP-16 and HDL-32E), every return mode: the same points, bit for
+    bit, in the same order, and the same stamps."""
+    cases = [
+        ("rust-lidar-utils-velodyne-pcap/velodyne_example.pcap", VLP16),
+        ("veloview-testing-pcap/vlp-16-test-90deg-1-50-frames.pcap", VLP16),
+        ("rust-lidar-utils-velodyne-pcap/hdl32_example.pcap", HDL32E),
+    ]
+    streams = [(s, [(dg.payload, dg.stamp_ns) for dg in PcapSource(shared(p), s).packets()]) for p, s in cases]
+    _, dual = nebula_bag_packets("nebula-vlp16-ros2bag/vlp16_rosbag2", VLP16)
+    streams.append((VLP16, [(payload, int(st * 1e9)) for st, payload in dual]))
+    for sensor, packets in streams:
+        for mode in ("both", "strongest", "last"):
+            whole = [PacketDecoder(sensor, mode).decode(r) for r in assemble(packets)]
+            streamed = stream_decoded(PacketDecoder(sensor, mode), packets, chunk)
+            assert len(streamed) == len(whole) > 1
+            for a, b in zip(streamed, whole, strict=True):
+                assert (a.index, a.stamp_ns, a.name) == (b.index, b.stamp_ns, b.name)
+                assert a.points.dtype == b.points.dtype and a.points.tobytes() == b.points.tobytes()
 
 
 def test_dual_return_modes_select_returns():

@@ -64,8 +64,8 @@ class Rotation:
 class PacketDecoder:
     """Turns the packets of a rotation into a Frame of the standard point fields."""
 
-    def __init__(self, sensor: Sensor, return_mode: str = "both", frame_id: str = "velodyne"):
-        self.sensor, self.return_mode, self.frame_id = sensor, return_mode, frame_id
+    def __init__(self, sensor: Sensor, return_mode: str = "both", frame_id: str = "velodyne", warn: bool = True):
+        self.sensor, self.return_mode, self.frame_id, self.warn = sensor, return_mode, frame_id, warn
         laser = np.arange(32) % sensor.lasers_per_firing
         elev = np.radians(np.asarray(sensor.elevations_deg))[laser]
         self._slot_us = sensor.slot_offsets_us()
@@ -89,18 +89,31 @@ class PacketDecoder:
 
     def decode(self, rot: Rotation) -> Frame:
         pk = np.frombuffer(b"".join(rot.packets), dtype=PACKET_DTYPE)
+        ref = self.reference(pk[:1], rot.first_block)
+        return self.frame(rot, self.points(pk, ref, rot.first_block, rot.end_block))
+
+    def reference(self, first: np.ndarray, first_block: int) -> tuple[int, float]:
+        """The time origin of a rotation from its first packet (a (1,) PACKET_DTYPE array) and block: that
+        packet's µs stamp and the first point's time after it (µs)."""
+        dual = first["mode"][0] == DUAL
+        block = first_block // 2 if dual else first_block
+        return int(first["stamp_us"][0]), block * self.sensor.block_duration_us + self._slot_us[0]
+
+    def points(self, pk: np.ndarray, ref: tuple[int, float], first_block: int = 0, end_block: int = 12) -> np.ndarray:
+        """The points of consecutive packets of one rotation (PACKET_DTYPE), from block `first_block` of the
+        first to block `end_block` of the last, times after the rotation's `reference`. The packets of a
+        rotation decoded in several runs give, concatenated, the points of decoding them at once."""
         self._check_product(pk)
         blocks = pk["blocks"]
         dual = pk["mode"] == DUAL
         az = blocks["azimuth"].astype(np.float64)  # (P, 12), 0.01°
         dist = blocks["ch"]["dist"]
         keep = dist > 0
-        keep[0, : rot.first_block] = False
-        keep[-1, rot.end_block :] = False
+        keep[0, :first_block] = False
+        keep[-1, end_block:] = False
         keep &= self._return_mask(dist, dual)
-        rel_us = np.mod(pk["stamp_us"].astype(np.int64) - int(pk["stamp_us"][0]), HOUR_US).astype(np.float64)
+        rel_us = np.mod(pk["stamp_us"].astype(np.int64) - ref[0], HOUR_US).astype(np.float64)
         block_idx = np.where(dual[:, None], np.arange(12) // 2, np.arange(12)).astype(np.float64)
-        t0 = block_idx[0, rot.first_block] * self.sensor.block_duration_us + self._slot_us[0]
         points = np.empty(int(np.count_nonzero(keep)), dtype=POINT_DTYPE)
         _decode_points(
             dist,
@@ -112,10 +125,14 @@ class PacketDecoder:
             block_idx * self.sensor.block_duration_us,
             self._constants,
             self.sensor.distance_resolution_m,
-            t0,
+            ref[1],
             points,
         )
-        block_us = (rot.first_block // (2 if dual[0] else 1)) * self.sensor.block_duration_us
+        return points
+
+    def frame(self, rot: Rotation, points: np.ndarray) -> Frame:
+        """The Frame of a rotation's decoded points, stamped at its first block."""
+        block_us = (rot.first_block // (2 if rot.packets[0][1204] == DUAL else 1)) * self.sensor.block_duration_us
         stamp_ns = rot.stamps_ns[0] + int(round(block_us * 1e3))
         return Frame(
             points=points, stamp_ns=stamp_ns, index=rot.index, frame_id=self.frame_id, name=f"rotation {rot.index}"
@@ -139,10 +156,15 @@ class PacketDecoder:
         return mask
 
     def _check_product(self, pk: np.ndarray) -> None:
-        for product in np.unique(pk["product"]):
-            product = int(product)
+        self.note_products(int(p) for p in np.unique(pk["product"]))
+
+    def note_products(self, products: Iterable[int]) -> None:
+        """Warn once for each product byte that is not the configured sensor's (`warn` off: only note it)."""
+        for product in products:
             if product != self.sensor.product_id and product not in self.product_warned:
                 self.product_warned.add(product)
+                if not self.warn:
+                    continue
                 log.warning(
                     "packets carry product byte 0x%02x (%s) but the configured sensor is %s; decoding "
                     "as %s (set source.sensor if that is wrong)",
@@ -239,6 +261,50 @@ class RotationAssembler:
             return None
         self.n_rotations += 1
         return done
+
+
+class StreamDecoder:
+    """Decodes the rotation being assembled as its packets come, `chunk` packets at a time, so that when its last
+    packet arrives only the packets since are left: `update` after each packet, `finish` with the rotation
+    done. The Frame is the one `PacketDecoder.decode` gives the whole rotation, point for point."""
+
+    def __init__(self, decoder: PacketDecoder, chunk: int = 8):
+        self.decoder, self.chunk = decoder, chunk
+        self._rot: Rotation | None = None
+        self._parts: list[np.ndarray] = []
+        self._done = 0  # packets of self._rot decoded
+        self._ref: tuple[int, float] = (0, 0.0)
+
+    def _follow(self, rot: Rotation) -> None:
+        if rot is not self._rot:
+            self._rot, self._parts, self._done = rot, [], 0
+            first = np.frombuffer(rot.packets[0], dtype=PACKET_DTYPE)
+            self._ref = self.decoder.reference(first, rot.first_block)
+
+    def _decode(self, rot: Rotation, stop: int, end_block: int) -> None:
+        pk = np.frombuffer(b"".join(rot.packets[self._done : stop]), dtype=PACKET_DTYPE)
+        first_block = rot.first_block if self._done == 0 else 0
+        self._parts.append(self.decoder.points(pk, self._ref, first_block, end_block))
+        self._done = stop
+
+    def update(self, rot: Rotation) -> None:
+        """Decode the packets of `rot` (being assembled) that came since, once there are `chunk` of them. Its
+        last packet waits: it may yet end the rotation at a block before the last."""
+        if not rot.packets:
+            return
+        self._follow(rot)
+        if len(rot.packets) - 1 - self._done >= self.chunk:
+            self._decode(rot, len(rot.packets) - 1, 12)
+
+    def finish(self, rot: Rotation) -> Frame:
+        """The Frame of `rot`, now whole."""
+        self._follow(rot)
+        if self._done < len(rot.packets):
+            self._decode(rot, len(rot.packets), rot.end_block)
+        parts, self._rot, self._parts = self._parts, None, []
+        # joined as bytes: numpy copies a packed structured array field by field, 30 times slower
+        points = parts[0] if len(parts) == 1 else np.concatenate([p.view(np.uint8) for p in parts]).view(POINT_DTYPE)
+        return self.decoder.frame(rot, points)
 
 
 def assemble(packets: Iterable[tuple[bytes, int]]) -> Iterator[Rotation]:
