@@ -73,10 +73,8 @@ def replay(
                     return stats
                 due = t0 + (stamp_ns - first) * 1e-9 / rate
                 wait = due - time.perf_counter()
-                if wait > 0.0005:
-                    time.sleep(wait - 0.0003)
-                while time.perf_counter() < due:
-                    pass
+                if wait > 0:  # sleep, not spin: on the robot's own computer a spinning replay takes a core
+                    time.sleep(wait)
                 stats.late_ms_max = max(stats.late_ms_max, (time.perf_counter() - due) * 1e3)
                 if dst == position_port:
                     sock.sendto(payload, (host, position_port))
