@@ -90,6 +90,7 @@ target:
   relaxed_after_s: 0.5  # ... on average over this long, is taken back too
   reid_reject: 2.0  # the target's own track coming back is refused this far below the threshold ...
   reid_reject_frames: 5  # ... and, refused this many frames running, is someone else
+  alone_return_s: 2.0  # the target's own track, back within this long with nobody else near it since it was lost, is taken back without the re-identifier (no one it could have swapped onto)
   confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target
   smooth_accel_noise_mps2: 1.0  # smoothed trajectory: random acceleration
   smooth_measurement_noise_m: 0.08  # smoothed trajectory: position noise

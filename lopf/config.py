@@ -187,6 +187,12 @@ class TargetConfig(Strict):
         2.0, ge=0, description="the target's own track coming back is refused this far below the threshold ..."
     )
     reid_reject_frames: int = Field(5, ge=1, description="... and, refused this many frames running, is someone else")
+    alone_return_s: float = Field(
+        2.0,
+        ge=0,
+        description="the target's own track, back within this long with nobody else near it since it was lost, is "
+        "taken back without the re-identifier (no one it could have swapped onto)",
+    )
     confident_separation_m: float = Field(
         1.0, gt=0, description="re-identifier samples only while nobody else is this close to the target"
     )

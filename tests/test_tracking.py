@@ -265,6 +265,16 @@ def test_recapture_after_leaving_keeps_the_target_id():
     assert f.reid.trainings >= 1
 
 
+def test_far_away_the_own_track_coming_back_alone_is_taken_without_the_reidentifier():
+    """A person walks away down a corridor from a standing robot. From 8-10 m on, their clusters come and go and
+    their track goes lost and back; the re-identifier, trained close up, rejects them there. With nobody else
+    near, lopf takes the own track back, under the same id; asking the re-identifier loses them for good."""
+    alone = run_sim("corridor-range", 32, follower(), frames=150).summary()
+    asking = run_sim("corridor-range", 32, follower(target={"alone_return_s": 0.0}), frames=150).summary()
+    assert alone["recaptures"] >= 1 and alone["recaptures_wrong"] == 0 and alone["ids"] == 0
+    assert alone["tt"] >= 0.9 and alone["tt"] > asking["tt"] + 0.05
+
+
 def test_reid_without_other_people_and_in_the_background():
     """With only the target's samples and the shipped negatives, the SVM tells the target from another person;
     training runs in a thread and its model is used only from activation_s on."""

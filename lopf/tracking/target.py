@@ -15,7 +15,9 @@ who come back show the side they never showed while followed. Past the gate's la
 searched with the re-identifier alone. Tracks that were seen beside the target while it was tracked are other
 people and taken only on a clear verdict; the target's own track, coming back, is taken unless the
 re-identifier rejects it (`reid_reject`, `reid_reject_frames` frames running: a track can swap onto someone who
-passed close by). A recapture keeps
+passed close by); back within `alone_return_s` with no other track near it since the target was lost, it is
+taken without asking (far away, a person's clusters come and go, and the re-identifier, trained close up, does
+not know them). A recapture keeps
 the target's id: `target_id` is the id of the first track followed.
 """
 
@@ -85,6 +87,7 @@ class TargetManager:
         self.recaptures = 0
         self._scored: dict[int, list] = {}  # while lost: track id -> [scored since, [(stamp, verdict), ...]]
         self._refused = 0  # frames in a row the re-identifier refused the own track coming back
+        self._crowded = False  # while lost: another track has come near the own track or the gate's centre
         self.verdicts: list[tuple[int, float]] = []  # this frame's re-identifier verdicts (track id, score)
 
     def step(
@@ -159,6 +162,7 @@ class TargetManager:
                 return
             self.status = TargetStatus.LOST
             self.lost_since_ns = stamp_ns
+            self._crowded = self._someone_near(by_id, mine, centre)
             if mine is not None and mine[0].state == TrackState.CONFIRMED:
                 self.others.add(self.track_id)  # the track went elsewhere: whoever it follows now is not the target
             # a track right beside the target when it was lost may have swapped with it: not surely someone else
@@ -169,6 +173,7 @@ class TargetManager:
             return
         # lost: the own track may come back by itself, inside the gate (unless it left for someone else)
         radius = self._gate_radius(stamp_ns)
+        self._crowded = self._crowded or self._someone_near(by_id, mine, centre)
         if (
             mine is not None
             and self.track_id not in self.others
@@ -176,6 +181,9 @@ class TargetManager:
             and mine[0].detection is not None
         ):
             if np.linalg.norm(mine[1].position_m[:2] - centre) <= radius:
+                if not self._crowded and (stamp_ns - self.lost_since_ns) * 1e-9 <= cfg.alone_return_s:
+                    self._recapture(stamp_ns, mine, by_id)  # nobody it could have swapped onto
+                    return
                 # a track may swap onto a person who passed close by: the re-identifier, when it has a model,
                 # must not reject the one it comes back with
                 score = self.reid.scores([mine[0].detection])[0] if self.reid is not None and self.reid.ready else None
@@ -226,6 +234,17 @@ class TargetManager:
             if inside.any():
                 self._recapture(stamp_ns, cands[int(np.argmin(np.where(inside, d, np.inf)))], by_id)
 
+    def _someone_near(self, by_id: dict, mine, centre: np.ndarray) -> bool:
+        """Whether a track other than the own one (in any state) is near the own track or the gate's centre."""
+        sep = self.cfg.confident_separation_m
+        spots = [centre] if mine is None else [centre, mine[1].position_m[:2]]
+        return any(
+            np.linalg.norm(t.position_m[:2] - spot) < sep
+            for r, t in by_id.values()
+            if r.track_id != self.track_id
+            for spot in spots
+        )
+
     def _mean_verdicts(self, stamp_ns: int, cands: list, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each candidate's mean verdict over the last `relaxed_after_s`, and whether it has been scored, without a
         gap that long, for at least that long."""
@@ -251,6 +270,7 @@ class TargetManager:
         self.lost_since_ns = None
         self._scored = {}
         self._refused = 0
+        self._crowded = False
         self.recaptures += 1
         self.smoother.reset(t.position_m[:2])
         self._update(stamp_ns, rt, by_id, smooth=False)
