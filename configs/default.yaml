@@ -48,6 +48,7 @@ odometry:
   min_range_m: 0.8  # kiss_icp: closer points are not registered (the robot)
   max_range_m: 60.0  # kiss_icp: farther points are not registered
   deskew: true  # kiss_icp: undo the motion within a sweep (needs per-point times)
+  ground: keep  # kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open uneven ground, they pull the estimate sideways)
   min_points: 300  # kiss_icp: a frame with fewer points is a failed frame
   max_jump_m: 0.5  # kiss_icp: a frame whose pose is this far from the motion so far is a failed frame
   background: null  # kiss_icp: register in a separate process, off the frame loop; a frame's pose is then predicted from the last registered ones (default: on in lopf live, off elsewhere, where results must repeat)

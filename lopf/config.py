@@ -108,6 +108,11 @@ class OdometryConfig(Strict):
     min_range_m: float = Field(0.8, ge=0, description="kiss_icp: closer points are not registered (the robot)")
     max_range_m: float = Field(60.0, gt=0, description="kiss_icp: farther points are not registered")
     deskew: bool = Field(True, description="kiss_icp: undo the motion within a sweep (needs per-point times)")
+    ground: Literal["keep", "drop"] = Field(
+        "keep",
+        description="kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open "
+        "uneven ground, they pull the estimate sideways)",
+    )
     min_points: int = Field(300, ge=10, description="kiss_icp: a frame with fewer points is a failed frame")
     max_jump_m: float = Field(
         0.5, gt=0, description="kiss_icp: a frame whose pose is this far from the motion so far is a failed frame"

@@ -9,6 +9,9 @@ in the world however the robot moves.
 - `poses`: a poses file (`odometry.poses_file`): TUM lines `stamp_s x y z qx qy qz qw`, matched to frames by the
   nearest stamp, or KITTI lines of 12 numbers (a 3 × 4 matrix), one per frame in order.
 
+With `odometry.ground: drop`, KISS-ICP registers only the points the detector does not call ground: on open,
+uneven ground outdoors the ground pulls its estimate sideways (`scripts/odometry_error.py`).
+
 When KISS-ICP fails on a frame (an exception, too few points, or a step far from the motion so far) the pose
 is extrapolated from the last motion instead, the failure is counted and logged once.
 """
@@ -70,8 +73,8 @@ class Odometry:
         if isinstance(self._reg, BackgroundRegistration):
             self._reg.hand_over()
 
-    def pose(self, frame: Frame) -> np.ndarray:
-        """T_world_sensor of this frame."""
+    def pose(self, frame: Frame, ground: np.ndarray | None = None) -> np.ndarray:
+        """T_world_sensor of this frame; `ground`: which of its points the detector calls ground."""
         if self.mode == "none":
             return np.eye(4)
         if self.mode in ("auto", "truth"):
@@ -84,7 +87,8 @@ class Odometry:
             return np.eye(4)
         if self.mode == "poses":
             return self._from_file(frame)
-        return self._reg.pose(frame)
+        keep = ~ground if self.cfg.ground == "drop" and ground is not None and len(ground) == len(frame) else None
+        return self._reg.pose(frame, keep)
 
     def _from_file(self, frame: Frame) -> np.ndarray:
         stamps, poses = self._poses
@@ -98,11 +102,15 @@ class Odometry:
         return poses[i]
 
 
-def registration_input(points: np.ndarray, deskew: bool) -> tuple[np.ndarray, np.ndarray]:
-    """The finite points of a frame's points and their times within the sweep (0..1; zeros without per-point
-    times)."""
+def registration_input(
+    points: np.ndarray, deskew: bool, keep: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The finite points of a frame's points (those in `keep`, when given) and their times within the sweep (0..1;
+    zeros without per-point times)."""
     xyz = np.stack([points["x"], points["y"], points["z"]], 1).astype(np.float64)
     ok = np.isfinite(xyz.sum(axis=1))
+    if keep is not None:
+        ok &= keep
     if not ok.all():
         xyz = xyz[ok]
     if "t" in points.dtype.names and deskew and len(xyz):
@@ -139,8 +147,9 @@ class Registration:
         c.registration.max_num_threads = 1
         return KissICP(c)
 
-    def pose(self, frame: Frame) -> np.ndarray:
-        return self.register(*registration_input(frame.points, self.cfg.deskew), frame.stamp_ns, frame.index)
+    def pose(self, frame: Frame, keep: np.ndarray | None = None) -> np.ndarray:
+        """The pose of the frame, registering its points (those in `keep`, when given)."""
+        return self.register(*registration_input(frame.points, self.cfg.deskew, keep), frame.stamp_ns, frame.index)
 
     def register(self, xyz: np.ndarray, stamps: np.ndarray, stamp_ns: int, index: int) -> np.ndarray:
         if self.last_ns is not None and stamp_ns <= self.last_ns:
@@ -192,7 +201,7 @@ class BackgroundRegistration:
         self._shm = None  # the points of the frame handed over (shared memory)
         self.inline: Registration | None = None  # when the child cannot be restarted
         self.defer = False  # hand frames over only when hand_over() is called
-        self._pending: Frame | None = None
+        self._pending: tuple[Frame, np.ndarray | None] | None = None
         self._start(None)
 
     def _start(self, pose: np.ndarray | None) -> None:
@@ -238,18 +247,22 @@ class BackgroundRegistration:
             log.warning("%s; registering in the frame loop from now on", err)
             self.inline = Registration(self.cfg, last)
 
-    def _share(self, points: np.ndarray) -> tuple[str, int, bool]:
-        """Copy x, y, z, t into the shared buffer (grown when too small): (its name, points, whether t is real)."""
+    def _share(self, points: np.ndarray, keep: np.ndarray | None = None) -> tuple[str, int, bool]:
+        """Copy x, y, z, t (of the points in `keep`, when given) into the shared buffer (grown when too small): (its
+        name, points, whether t is real)."""
         from multiprocessing import shared_memory
 
-        n = len(points)
+        n = len(points) if keep is None else int(np.count_nonzero(keep))
         if self._shm is None or self._shm.size < n * SHARED.itemsize:
             self._free()
             self._shm = shared_memory.SharedMemory(create=True, size=max(n, 1 << 17) * 2 * SHARED.itemsize)
         buf = np.ndarray(n, SHARED, buffer=self._shm.buf)
         has_t = "t" in points.dtype.names
         for name in ("x", "y", "z", "t"):
-            buf[name] = points[name] if name != "t" or has_t else 0.0
+            if name == "t" and not has_t:
+                buf[name] = 0.0
+            else:
+                buf[name] = points[name] if keep is None else points[name][keep]
         return self._shm.name, n, has_t
 
     def _free(self) -> None:
@@ -263,19 +276,19 @@ class BackgroundRegistration:
         if self.inline is None and self._busy and self._conn.poll(timeout_s):
             self._collect()
 
-    def pose(self, frame: Frame) -> np.ndarray:
+    def pose(self, frame: Frame, keep: np.ndarray | None = None) -> np.ndarray:
         if self.inline is None:
             self._collect()
         if self.inline is None and not self._proc.is_alive() and not self._conn.poll():
             self._restart()
         if self.inline is not None:
-            return self.inline.pose(frame)
+            return self.inline.pose(frame, keep)
         if self._last_ns is None or frame.stamp_ns > self._last_ns:
             self._last_ns = frame.stamp_ns
             if self._busy:
                 self.skipped += 1
             else:
-                self._pending = frame
+                self._pending = (frame, keep)
                 if not self.defer:
                     self.hand_over()
         return self.predict(frame.stamp_ns)
@@ -284,11 +297,12 @@ class BackgroundRegistration:
         """Hand the frame that `pose` took over to the child (with `defer`, the caller says when: lopf live does
         once the frame's command is sent, so that copying it out is not on the command's path, and the
         registration does not run beside the frame's detection)."""
-        frame, self._pending = self._pending, None
-        if frame is None or self.inline is not None:
+        pending, self._pending = self._pending, None
+        if pending is None or self.inline is not None:
             return
+        frame, keep = pending
         try:
-            self._conn.send((*self._share(frame.points), frame.stamp_ns, frame.index))
+            self._conn.send((*self._share(frame.points, keep), frame.stamp_ns, frame.index))
             self._busy = True
         except (BrokenPipeError, OSError):
             self._restart()

@@ -58,7 +58,6 @@ class Follower:
     def step(self, frame: Frame, now_ns: int | None = None) -> FrameResult:
         """One frame. `now_ns`: when its command is made (live: the wall clock; default the end of the sweep)."""
         ms: dict[str, float] = {}
-        t0 = time.perf_counter()
         in_order = self.last_ns is None or frame.stamp_ns > self.last_ns
         if not in_order:
             self.issues["repeated frames" if frame.stamp_ns == self.last_ns else "frames out of time order"] += 1
@@ -66,13 +65,14 @@ class Follower:
                 log.warning("frame %d: its stamp is not after the last frame's; it is not tracked", frame.index)
         elif self.last_ns is not None and (frame.stamp_ns - self.last_ns) * 1e-9 > 1.0:
             self.issues["gaps over 1 s"] += 1
-        # pose
-        if in_order:
-            self.T_world_sensor = self.odometry.pose(frame)
-        ms["odometry"] = (time.perf_counter() - t0) * 1e3
-        # people in the scan
+        # people in the scan (in the sensor frame: no pose needed)
         found = self.detector.detect(frame.points)
         ms.update(found.timings_ms)
+        # pose (the odometry may leave out the ground the detector found)
+        t = time.perf_counter()
+        if in_order:
+            self.T_world_sensor = self.odometry.pose(frame, found.ground)
+        ms["odometry"] = (time.perf_counter() - t) * 1e3
         result = FrameResult(
             frame_index=frame.index,
             stamp_ns=frame.stamp_ns,

@@ -10,6 +10,7 @@ from test_cli import read_csv
 
 from conftest import run_lopf
 from lopf.config import load_config
+from lopf.detection.detector import Detector
 from lopf.errors import ConfigError
 from lopf.eval.tracking import TrackingMetrics
 from lopf.io.labels import LabelBox, LabelFrame, label_frame
@@ -22,7 +23,7 @@ from lopf.tracking.pf import ParticleBank, hellinger
 from lopf.tracking.reid import N_CUES, N_SHAPE, Reidentifier, fit_model
 from lopf.tracking.tracker import Observation, Tracker, TrackRecord
 from lopf.tracking.ukf import BatchUKF, ConstantVelocity, CoordinatedTurn
-from lopf.types import Detection, FrameResult, TargetState, TargetStatus, Track, TrackState
+from lopf.types import Detection, Frame, FrameResult, TargetState, TargetStatus, Track, TrackState
 
 
 @pytest.mark.parametrize("model", [ConstantVelocity(1.2), CoordinatedTurn(1.0, 0.8)], ids=["cv", "ct"])
@@ -402,7 +403,7 @@ def test_odometry_hand_over_can_wait_until_the_command_is_sent():
                 frame.T_world_sensor = None
                 poses[defer].append(odo.pose(frame))
                 if defer:
-                    assert not reg._busy and reg._pending is frame, "nothing handed over before hand_over()"
+                    assert not reg._busy and reg._pending[0] is frame, "nothing handed over before hand_over()"
                     odo.hand_over()
                 assert reg._busy and reg._pending is None
                 reg.wait()
@@ -410,6 +411,37 @@ def test_odometry_hand_over_can_wait_until_the_command_is_sent():
         finally:
             odo.close()
     np.testing.assert_allclose(np.array(poses[True]), np.array(poses[False]), atol=1e-9)
+
+
+def test_odometry_can_leave_the_ground_out():
+    """On open, uneven ground outdoors KISS-ICP's estimate runs sideways on the ground points; registering only
+    what the detector does not call ground (odometry.ground: drop) stays nearer the simulator's poses, and the
+    odometry process registers the same points as the frame loop."""
+    sim = Simulation(make_scenario("campus-follow", seed=41))
+    detector = Detector.from_config(load_config(None, {}), front_end_only=True)
+    frames = [sim.frame(i)[0] for i in range(40)]
+    grounds = [detector.segment(f.points).ground for f in frames]
+    truth = [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
+    errors, poses = {}, {}
+    for ground, background in (("keep", False), ("drop", False), ("drop", True)):
+        odo = Odometry(
+            load_config(None, {"odometry": {"mode": "kiss_icp", "ground": ground, "background": background}}).odometry
+        )
+        try:
+            est = []
+            for f, g in zip(frames, grounds, strict=True):
+                f = Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index)  # no pose of its own
+                est.append(odo.pose(f, g))
+                if background:
+                    odo._reg.wait()
+                    est[-1] = odo._reg.registered[-1][1]  # the registered pose, not the prediction
+        finally:
+            odo.close()
+        poses[ground, background] = np.array(est)
+        err = [np.sum((e[:2, 3] - t[:2, 3]) ** 2) for e, t in zip(est, truth, strict=True)]
+        errors[ground, background] = float(np.sqrt(np.mean(err)))
+    assert errors["drop", False] < 0.5 * errors["keep", False]
+    np.testing.assert_allclose(poses["drop", True], poses["drop", False], atol=1e-6)
 
 
 def result(stamp: int, status: TargetStatus, tid, pos, tracks=()) -> FrameResult:
