@@ -221,7 +221,6 @@ class _Receiving:
             "return_modes": [],
             "dropped_rotations": 0,
             "rotations": 0,
-            "products": [],
         }
         self.rotation_packets: list[int] = []  # packets of each rotation assembled (sent with the last stats)
         # rotations waiting for the pipeline: the newest `maxlen`, handed over by a thread so that reading the

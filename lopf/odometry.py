@@ -87,7 +87,7 @@ class Odometry:
             return np.eye(4)
         if self.mode == "poses":
             return self._from_file(frame)
-        keep = ~ground if self.cfg.ground == "drop" and ground is not None and len(ground) == len(frame) else None
+        keep = ~ground if self.cfg.ground == "drop" and ground is not None else None
         return self._reg.pose(frame, keep)
 
     def _from_file(self, frame: Frame) -> np.ndarray:
