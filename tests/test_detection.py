@@ -186,9 +186,12 @@ def test_network_is_the_papers_and_fast_inference_matches_it():
         torch.manual_seed(1)
         m = LoPFNet(grid=grid).eval()
         x2, x3 = torch.randn(20, 145), torch.rand(20, 1, *grid)
-        with torch.inference_mode():
-            ref = m(x2, x3).numpy()
-        assert np.abs(FastLoPFNet(m).logits(x2.numpy(), x3[:, 0].numpy()) - ref).max() < 1e-4
+        sparse = x3 * (torch.rand(x3.shape) < 0.1)  # mostly empty, as an occupancy grid is
+        fast = FastLoPFNet(m)
+        for x in (x3, sparse):
+            with torch.inference_mode():
+                ref = m(x2, x).numpy()
+            assert np.abs(fast.logits(x2.numpy(), x[:, 0].numpy()) - ref).max() < 1e-4
     with pytest.raises(ValueError, match="multiple of 4"):
         LoPFNet(grid=(6, 6, 4))
     for use_2d, use_3d in ((True, False), (False, True)):

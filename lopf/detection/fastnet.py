@@ -1,12 +1,17 @@
-"""The detector network's forward pass in numpy (and one numba loop), for inference on a CPU: the same function
-as LoPFNet, about three times faster than torch's own 3D convolutions on grids this small.
+"""The detector network's forward pass in numpy (and a few numba loops), for inference on a CPU: the same
+function as LoPFNet, several times faster than torch's own 3D convolutions on grids this small.
 
-Each 3 × 3 × 3 convolution is one matrix product: im2col (a fixed gather on the zero-padded grid, four clusters
-at a time so that it stays in the core's cache) when it has fewer input than output channels, else the products
-of every voxel with every kernel tap first and a fixed gather-sum of the 27 taps after (np.take, whose result is
-contiguous; fancy indexing's is not). A stride-2 transposed convolution is one product and a compiled sum of the
-at most 8 contributions each output voxel receives, with its bias and ReLU. All index tables depend only on the
-grid and are built once.
+- The first convolution reads the occupancy grid, which is mostly empty: each filled voxel adds its share to
+  the 27 outputs that read it.
+- A convolution to one channel is one product of every voxel with every kernel tap, and a compiled sum of the
+  27 taps of each voxel.
+- The others are im2col (a fixed gather on the zero-padded grid, four clusters at a time so that it stays in the
+  core's cache) and one matrix product. Taps that only ever read the border (on a side of one voxel) are left
+  out; a skip connection's two inputs are padded side by side in one pass.
+- A stride-2 transposed convolution is one product and a compiled sum of the at most 8 contributions each output
+  voxel receives, with its bias and ReLU.
+
+All index tables depend only on the grid and are built once.
 """
 
 from __future__ import annotations
@@ -25,6 +30,26 @@ def _conv_taps(shape: tuple[int, int, int]) -> np.ndarray:
     x, y, z = np.meshgrid(np.arange(X), np.arange(Y), np.arange(Z), indexing="ij")
     taps = [((x + kx) * py + (y + ky)) * pz + (z + kz) for kx in range(3) for ky in range(3) for kz in range(3)]
     return np.stack([t.ravel() for t in taps], 1)
+
+
+@cache
+def _live_taps(shape: tuple[int, int, int]) -> np.ndarray:
+    """The kernel taps that reach inside the grid from some voxel (on a side of 1, only the middle one does):
+    the others multiply the zero border only, and are left out of the products."""
+    return np.flatnonzero([all(s > 1 or k == 1 for s, k in zip(shape, ks, strict=True)) for ks in np.ndindex(3, 3, 3)])
+
+
+@cache
+def _neighbours(shape: tuple[int, int, int]) -> np.ndarray:
+    """(V, 27) index of the voxel that tap (kx, ky, kz) of each voxel reads, in the grid flattened; -1 outside."""
+    X, Y, Z = shape
+    out = np.full((X * Y * Z, 27), -1, dtype=np.int64)
+    for v, (x, y, z) in enumerate(np.ndindex(X, Y, Z)):
+        for t, (kx, ky, kz) in enumerate(np.ndindex(3, 3, 3)):
+            i, j, k = x + kx - 1, y + ky - 1, z + kz - 1
+            if 0 <= i < X and 0 <= j < Y and 0 <= k < Z:
+                out[v, t] = (i * Y + j) * Z + k
+    return out
 
 
 @cache
@@ -51,17 +76,72 @@ def _up_taps(shape_in: tuple[int, int, int]) -> np.ndarray:
     return out
 
 
-def _sum_last(a: np.ndarray) -> np.ndarray:
-    """Sum over a short last axis, as a matrix-vector product (numpy's own sum is slow on many short rows)."""
-    return (a.reshape(-1, a.shape[-1]) @ np.ones(a.shape[-1], a.dtype)).reshape(a.shape[:-1])
+def _pad(*parts: np.ndarray) -> np.ndarray:
+    """(B, X, Y, Z, C_i)... -> (B, (X+2)(Y+2)(Z+2), sum C_i): the parts side by side along the channels (a
+    skip connection's concatenation), with a zero border."""
+    if len(parts) == 1:
+        return _pad_into(parts[0], parts[0], 0)
+    return _pad_into(parts[0], parts[1], 1)
 
 
-def _pad(x: np.ndarray) -> np.ndarray:
-    """(B, X, Y, Z, C) -> (B, (X+2)(Y+2)(Z+2), C) with a zero border."""
-    b, X, Y, Z, c = x.shape
-    p = np.zeros((b, X + 2, Y + 2, Z + 2, c), dtype=x.dtype)
-    p[:, 1:-1, 1:-1, 1:-1] = x
-    return p.reshape(b, -1, c)
+@njit(cache=True)
+def _pad_into(a, b, two):
+    """a, and b beside it when `two`, in a zero-bordered grid (numpy's strided copies of a few channels are slow)."""
+    B, X, Y, Z, ca = a.shape
+    cb = b.shape[4] if two else 0
+    out = np.zeros((B, X + 2, Y + 2, Z + 2, ca + cb), dtype=a.dtype)
+    for n in range(B):
+        for x in range(X):
+            for y in range(Y):
+                for z in range(Z):
+                    for c in range(ca):
+                        out[n, x + 1, y + 1, z + 1, c] = a[n, x, y, z, c]
+                    for c in range(cb):
+                        out[n, x + 1, y + 1, z + 1, ca + c] = b[n, x, y, z, c]
+    return out.reshape(B, -1, ca + cb)
+
+
+@njit(cache=True)
+def _conv_one_in(x, nb, w, bias):
+    """A convolution from one channel, x (B, V) -> (B, V, C) with bias and ReLU, summed from the voxels that are
+    not zero (an occupancy grid is mostly empty). Tap t of voxel v reads voxel nb[v, t] (-1: outside), so
+    voxel i is read by tap t of voxel nb[i, 26 - t]."""
+    B, V = x.shape
+    C = w.shape[1]
+    out = np.empty((B, V, C), dtype=np.float32)
+    for b in range(B):
+        for v in range(V):
+            for c in range(C):
+                out[b, v, c] = bias[c]
+        for i in range(V):
+            xi = x[b, i]
+            if xi != 0:
+                for t in range(27):
+                    v = nb[i, 26 - t]
+                    if v >= 0:
+                        for c in range(C):
+                            out[b, v, c] += xi * w[t, c]
+        for v in range(V):
+            for c in range(C):
+                out[b, v, c] = max(out[b, v, c], 0.0)
+    return out
+
+
+@njit(cache=True)
+def _tap_sum(prod, nb, bias):
+    """A convolution to one channel from the products of every voxel with every tap, prod (B, V, 27) -> (B, V):
+    bias + the 27 products each voxel's taps (nb, -1: outside) read."""
+    B, V, _ = prod.shape
+    out = np.empty((B, V), dtype=np.float32)
+    for b in range(B):
+        for v in range(V):
+            s = bias
+            for t in range(27):
+                i = nb[v, t]
+                if i >= 0:
+                    s += prod[b, i, t]
+            out[b, v] = s
+    return out
 
 
 @njit(cache=True)
@@ -91,6 +171,7 @@ class FastLoPFNet:
     def __init__(self, net):
         sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
         self.use_2d, self.use_3d = net.use_2d, net.use_3d
+        self._live_cache: dict = {}
         self.w = {}
         for name in ("c1", "c2", "c3", "c4", "c5"):
             w = sd.get(f"branch_3d.{name}.weight")
@@ -115,29 +196,48 @@ class FastLoPFNet:
             for k in ("branch_2d.0", "branch_3d.dense", "head")
             if f"{k}.weight" in sd
         }
+        if "branch_3d.dense.weight" in sd:  # (out, in), as torch keeps it
+            self.dense_t = (np.ascontiguousarray(sd["branch_3d.dense.weight"]), sd["branch_3d.dense.bias"])
 
     CHUNK = 4  # clusters whose im2col matrix goes to one product: it stays in the core's cache
 
-    def _conv(self, x: np.ndarray, name: str, relu: bool = True) -> np.ndarray:
+    def _conv(self, name: str, *parts: np.ndarray, relu: bool = True) -> np.ndarray:
+        """The 3 × 3 × 3 convolution `name` of the parts side by side along the channels (a skip connection)."""
         w_col, w_taps, bias, cin, cout = self.w[name]
-        b, X, Y, Z, _ = x.shape
-        taps = _conv_taps((X, Y, Z))
-        flat = _pad(x)
-        if cout == 1:  # the products laid out (B, voxel × tap) as they come, and the 27 taps gathered and summed
-            prod = (flat.reshape(-1, cin) @ w_taps).reshape(b, -1)
-            y = _sum_last(np.take(prod, taps * 27 + np.arange(27), axis=1)).reshape(-1, 1)
-        elif cin <= cout:
-            v = X * Y * Z
-            y = np.empty((b * v, cout), np.float32)
-            for s in range(0, b, self.CHUNK):
-                col = np.take(flat[s : s + self.CHUNK], taps, axis=1).reshape(-1, 27 * cin)
-                np.matmul(col, w_col, out=y[s * v : (s + self.CHUNK) * v])
-        else:  # every voxel × every tap, channels first, so that the 27-tap sum runs along the last axis
-            prod = (flat.reshape(-1, cin) @ w_taps).reshape(b, -1, cout).transpose(0, 2, 1).copy()
-            pick = taps * 27 + np.arange(27)  # tap t of output voxel v reads input voxel taps[v, t]
-            y = _sum_last(np.take(prod, pick, axis=2)).transpose(0, 2, 1).reshape(-1, cout)
+        b, X, Y, Z, _ = parts[0].shape
+        shape = (X, Y, Z)
+        if cin == 1 and relu:  # from the occupancy grid: summed from its filled voxels
+            return _conv_one_in(parts[0].reshape(b, -1), _neighbours(shape), w_col, bias).reshape(b, X, Y, Z, cout)
+        if cout == 1:  # the products of every voxel with every tap, and the 27 taps of each voxel summed
+            x = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=4)
+            prod = (x.reshape(-1, cin) @ w_taps).reshape(b, -1, 27)
+            y = _tap_sum(prod, _neighbours(shape), np.float32(bias[0])).reshape(b, X, Y, Z, 1)
+            return np.maximum(y, 0, out=y) if relu else y
+        return self._conv_dense(name, parts, relu)
+
+    def _conv_dense(self, name: str, parts: tuple[np.ndarray, ...], relu: bool = True) -> np.ndarray:
+        """im2col on the zero-padded grid, the taps that only ever read the border left out, and one product."""
+        _, _, bias, cin, cout = self.w[name]
+        b, X, Y, Z, _ = parts[0].shape
+        taps, w_live = self._live(name, (X, Y, Z))
+        flat = _pad(*parts)
+        v = X * Y * Z
+        y = np.empty((b * v, cout), np.float32)
+        for s in range(0, b, self.CHUNK):
+            col = np.take(flat[s : s + self.CHUNK], taps, axis=1).reshape(-1, w_live.shape[0])
+            np.matmul(col, w_live, out=y[s * v : (s + self.CHUNK) * v])
         y += bias
         return (np.maximum(y, 0, out=y) if relu else y).reshape(b, X, Y, Z, cout)
+
+    def _live(self, name: str, shape: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+        """The im2col gather of the taps that reach inside the grid, and the weights of those taps."""
+        key = (name, shape)
+        if key not in self._live_cache:
+            w_col, _, _, cin, cout = self.w[name]
+            live = _live_taps(shape)
+            taps = np.ascontiguousarray(_conv_taps(shape)[:, live])
+            self._live_cache[key] = (taps, np.ascontiguousarray(w_col.reshape(27, cin, cout)[live].reshape(-1, cout)))
+        return self._live_cache[key]
 
     def _up(self, x: np.ndarray, name: str) -> np.ndarray:
         """The transposed convolution, then ReLU."""
@@ -165,13 +265,15 @@ class FastLoPFNet:
         if self.use_2d:
             parts.append(np.maximum(self._dense(x2d, "branch_2d.0"), 0))
         if self.use_3d:
-            a = self._conv(x3d[..., None], "c1")
-            b = self._conv(self._pool(a), "c2")
-            c = self._conv(self._pool(b), "c3")
+            a = self._conv("c1", x3d[..., None])
+            b = self._conv("c2", self._pool(a))
+            c = self._conv("c3", self._pool(b))
             u = self._up(c, "u1")
             u = self._up(np.concatenate([u, b], axis=4), "u2")
-            u = self._conv(np.concatenate([u, a], axis=4), "c4")
-            u = 0.5 + 0.5 * np.tanh(0.5 * self._conv(u, "c5", relu=False))  # the sigmoid, without overflow
-            # torch flattens (C=1, X, Y, Z) in the same order as (X, Y, Z, C=1)
-            parts.append(np.maximum(self._dense(u.reshape(len(u), -1), "branch_3d.dense"), 0))
+            u = self._conv("c4", u, a)
+            u = 0.5 + 0.5 * np.tanh(0.5 * self._conv("c5", u, relu=False))  # the sigmoid, without overflow
+            # torch flattens (C=1, X, Y, Z) in the same order as (X, Y, Z, C=1); the product as W x^T, which
+            # OpenBLAS runs two to three times faster than x W^T for a frame's clusters on 256 voxels
+            w_t, bias = self.dense_t
+            parts.append(np.maximum((w_t @ u.reshape(len(u), -1).T).T + bias, 0))
         return self._dense(np.concatenate(parts, axis=1), "head")
