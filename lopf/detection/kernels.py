@@ -40,34 +40,44 @@ def _row_scan(valid, r, C, before, after):
 
 
 @njit(cache=True, inline="always")
-def _cell_candidates(r, c, C, R, before, after, xyz, occupant, cand, dist):
-    """Fill cand[:, cell] and dist[:, cell] of the filled cell (r, c)."""
+def _wrap(c, C):
+    return c if c < C else c - C
+
+
+@njit(cache=True, inline="always")
+def _cell_candidates(r, c, C, R, before, after, cand):
+    """Fill cand[cell] of the filled cell (r, c)."""
     here = r * C + c
     for k in range(K):
-        cand[k, here] = -1
-        dist[k, here] = np.inf
-    n1 = after[r, (c + 1) % C]
-    n2 = after[r, (n1 + 1) % C] if n1 >= 0 else -1
+        cand[here, k] = -1
+    n1 = after[r, _wrap(c + 1, C)]
     if n1 >= 0 and n1 != c:
-        cand[0, here] = r * C + n1
-    if n2 >= 0 and n2 != c:
-        cand[1, here] = r * C + n2
+        cand[here, 0] = r * C + n1
+        n2 = after[r, _wrap(n1 + 1, C)]
+        if n2 != c:
+            cand[here, 1] = r * C + n2
     for j in range(2):
         rr = r + 1 + j
-        if rr >= R or before[rr, c] < 0:
-            continue
-        cand[2 + 2 * j, here] = rr * C + before[rr, c]
-        cand[3 + 2 * j, here] = rr * C + after[rr, c]
+        if rr < R and before[rr, c] >= 0:
+            cand[here, 2 + 2 * j] = rr * C + before[rr, c]
+            cand[here, 3 + 2 * j] = rr * C + after[rr, c]
+
+
+@njit(cache=True, inline="always")
+def _cell_distances(here, cand, dist, p32, occupant):
+    """dist[cell] from cand[cell], in float32."""
     p = occupant[here]
-    x, y, z = np.float32(xyz[p, 0]), np.float32(xyz[p, 1]), np.float32(xyz[p, 2])
+    x, y, z = p32[p, 0], p32[p, 1], p32[p, 2]
     for k in range(K):
-        o = cand[k, here]
+        o = cand[here, k]
         if o >= 0:
             q = occupant[o]
-            dx = x - np.float32(xyz[q, 0])
-            dy = y - np.float32(xyz[q, 1])
-            dz = z - np.float32(xyz[q, 2])
-            dist[k, here] = np.sqrt(dx * dx + dy * dy + dz * dz)
+            dx = x - p32[q, 0]
+            dy = y - p32[q, 1]
+            dz = z - p32[q, 2]
+            dist[here, k] = np.sqrt(dx * dx + dy * dy + dz * dz)
+        else:
+            dist[here, k] = np.inf
 
 
 @njit(cache=True)
@@ -81,43 +91,76 @@ def _scans(valid):
 
 
 @njit(cache=True)
-def candidates(valid, xyz, occupant):
-    """(K, R*C) candidate cells (-1: none) and distances (inf: none; float32) of every filled cell; xyz of the
-    points, occupant the point of each cell."""
+def candidates(valid, p32, occupant):
+    """(R*C, K) candidate cells (-1: none; int32) and distances (inf: none; float32) of every filled cell; p32 the
+    points' xyz in float32, occupant the point of each cell."""
     R, C = valid.shape
-    cand = np.full((K, R * C), -1, dtype=np.int64)
-    dist = np.full((K, R * C), np.inf, dtype=np.float32)
+    cand = np.full((R * C, K), -1, dtype=np.int32)
+    dist = np.full((R * C, K), np.inf, dtype=np.float32)
     before, after = _scans(valid)
     for r in range(R):
         for c in range(C):
             if valid[r, c]:
-                _cell_candidates(r, c, C, R, before, after, xyz, occupant, cand, dist)
+                _cell_candidates(r, c, C, R, before, after, cand)
+                _cell_distances(r * C + c, cand, dist, p32, occupant)
     return cand, dist
 
 
 @njit(cache=True)
-def update_candidates(valid, xyz, occupant, cand, dist):
+def update_candidates(valid, p32, occupant, cand, dist):
     """The candidates after cells were emptied (valid, the cells still filled): a cell's candidates stay when
     they are all still filled (nothing between them can have been filled), else they are found again; emptied
     cells lose theirs. In place."""
     R, C = valid.shape
+    flat = valid.ravel()
     before, after = _scans(valid)
-    for r in range(R):
-        for c in range(C):
-            here = r * C + c
-            if not valid[r, c]:
-                for k in range(K):
-                    cand[k, here] = -1
-                    dist[k, here] = np.inf
-                continue
-            stale = False
+    for here in range(R * C):
+        if not flat[here]:
             for k in range(K):
-                o = cand[k, here]
-                if o >= 0 and not valid[o // C, o % C]:
-                    stale = True
-                    break
-            if stale:
-                _cell_candidates(r, c, C, R, before, after, xyz, occupant, cand, dist)
+                cand[here, k] = -1
+                dist[here, k] = np.inf
+            continue
+        for k in range(K):
+            o = cand[here, k]
+            if o >= 0 and not flat[o]:
+                r = here // C
+                _cell_candidates(r, here - r * C, C, R, before, after, cand)
+                _cell_distances(here, cand, dist, p32, occupant)
+                break
+
+
+@njit(cache=True, inline="always")
+def _insert(best, t, m, d):
+    """d into the ascending m smallest of row t of best (inf: free)."""
+    if d < best[t, m - 1]:
+        j = m - 1
+        while j > 0 and best[t, j - 1] > d:
+            best[t, j] = best[t, j - 1]
+            j -= 1
+        best[t, j] = d
+
+
+@njit(cache=True)
+def mean_nn(cand, dist, m):
+    """(R*C,) mean distance of each cell to its m nearest candidates (inf: none), the links seen both ways."""
+    cells, kk = cand.shape
+    best = np.full((cells, m), np.inf, dtype=np.float32)  # ascending
+    for i in range(cells):
+        for k in range(kk):
+            o = cand[i, k]
+            if o >= 0:
+                _insert(best, i, m, dist[i, k])
+                _insert(best, o, m, dist[i, k])
+    out = np.full(cells, np.inf)
+    for i in range(cells):
+        total, count = 0.0, 0
+        for j in range(m):
+            if best[i, j] < np.inf:
+                total += best[i, j]
+                count += 1
+        if count:
+            out[i] = total / count
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -134,39 +177,16 @@ def _push(best, count, m, v):
 
 
 @njit(cache=True)
-def mean_nn(cand, dist, m):
-    """(R*C,) mean distance of each cell to its m nearest candidates (inf: none), the links seen both ways."""
-    kk, cells = cand.shape
-    best = np.empty((cells, m), dtype=np.float32)
-    count = np.zeros(cells, dtype=np.int64)
-    for k in range(kk):
-        for i in range(cells):
-            o = cand[k, i]
-            if o >= 0:
-                d = dist[k, i]
-                count[i] = _push(best[i], count[i], m, d)
-                count[o] = _push(best[o], count[o], m, d)
-    out = np.full(cells, np.inf)
-    for i in range(cells):
-        if count[i]:
-            total = 0.0
-            for j in range(count[i]):
-                total += best[i, j]
-            out[i] = total / count[i]
-    return out
-
-
-@njit(cache=True)
 def shared_mean_nn(xyz, shared, home, occupant, cand, m):
     """Mean distance of points that are not their cell's own, to the cell's point and its candidates."""
-    kk = cand.shape[0]
+    kk = cand.shape[1]
     out = np.empty(len(shared))
     best = np.empty(m, dtype=np.float32)
     for s in range(len(shared)):
         p = shared[s]
         count = 0
         for k in range(kk + 1):
-            cell = home[s] if k == 0 else cand[k - 1, home[s]]
+            cell = home[s] if k == 0 else cand[home[s], k - 1]
             if cell >= 0:
                 q = occupant[cell]
                 d = np.sqrt((xyz[p, 0] - xyz[q, 0]) ** 2 + (xyz[p, 1] - xyz[q, 1]) ** 2 + (xyz[p, 2] - xyz[q, 2]) ** 2)
@@ -190,12 +210,14 @@ def _find(parent, i):
 def components(valid_flat, cand, dist, tol_cell):
     """(R*C,) component label of each valid cell (-1 elsewhere), cells joined where closer than the first
     cell's tolerance; labels are 0..n-1 in order of first appearance."""
-    kk, cells = cand.shape
+    cells, kk = cand.shape
     parent = np.arange(cells)
-    for k in range(kk):
-        for i in range(cells):
-            o = cand[k, i]
-            if o >= 0 and valid_flat[i] and dist[k, i] < tol_cell[i]:
+    for i in range(cells):
+        if not valid_flat[i]:
+            continue
+        for k in range(kk):
+            o = cand[i, k]
+            if o >= 0 and dist[i, k] < tol_cell[i]:
                 a, b = _find(parent, i), _find(parent, o)
                 if a != b:
                     parent[max(a, b)] = min(a, b)
@@ -249,14 +271,14 @@ def point_components(xyz, cell_of_point, occupant, alive, shared, cand, dist, to
 def join_shared(xyz, shared, home, occupant, cand, cell_label, tol, first_free):
     """Labels of points that are not their cell's own: the nearest point of the cell or its candidates within
     tolerance lends its label; else a new label each."""
-    kk = cand.shape[0]
+    kk = cand.shape[1]
     out = np.empty(len(shared), dtype=np.int64)
     nxt = first_free
     for s in range(len(shared)):
         p = shared[s]
         best, best_d = -1, np.inf
         for k in range(kk + 1):
-            cell = home[s] if k == 0 else cand[k - 1, home[s]]
+            cell = home[s] if k == 0 else cand[home[s], k - 1]
             if cell < 0:
                 continue
             q = occupant[cell]

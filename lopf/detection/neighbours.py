@@ -46,6 +46,7 @@ class ScanNeighbourhood(_Ranges):
         self.rows, self.cell_of_point, self.occupant, self.shared = kernels.scan_cells(self.xyz, ring, columns)
         self.alive = np.ones(n, dtype=bool)
         self._cand: tuple[np.ndarray, np.ndarray] | None = None
+        self._p32: np.ndarray | None = None
         self._stale = False  # points dropped since the candidates were found
 
     def _valid(self) -> np.ndarray:
@@ -55,15 +56,17 @@ class ScanNeighbourhood(_Ranges):
         return filled
 
     def _candidates(self) -> tuple[np.ndarray, np.ndarray]:
-        """(K, R*C) candidate cells of each cell (-1: none) and the distances to them (inf: none): the next two
+        """(R*C, K) candidate cells of each cell (-1: none) and the distances to them (inf: none): the next two
         filled cells along the ring, then the filled cells before / after the same azimuth on the two rings
         above (each pair of rings is seen once, from the lower)."""
         if self._cand is None or self._stale:
             valid = self._valid().reshape(self.rows, self.cols)
+            if self._p32 is None:  # the distances are float32
+                self._p32 = self.xyz.astype(np.float32)
             if self._cand is None:
-                self._cand = kernels.candidates(valid, self.xyz, self.occupant)
+                self._cand = kernels.candidates(valid, self._p32, self.occupant)
             else:  # points were dropped since: only the cells next to them change
-                kernels.update_candidates(valid, self.xyz, self.occupant, *self._cand)
+                kernels.update_candidates(valid, self._p32, self.occupant, *self._cand)
             self._stale = False
         return self._cand
 
