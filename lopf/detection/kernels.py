@@ -129,38 +129,63 @@ def update_candidates(valid, p32, occupant, cand, dist):
                 break
 
 
-@njit(cache=True, inline="always")
-def _insert(best, t, m, d):
-    """d into the ascending m smallest of row t of best (inf: free)."""
-    if d < best[t, m - 1]:
-        j = m - 1
-        while j > 0 and best[t, j - 1] > d:
-            best[t, j] = best[t, j - 1]
-            j -= 1
-        best[t, j] = d
-
-
 @njit(cache=True)
 def mean_nn(cand, dist, m):
-    """(R*C,) mean distance of each cell to its m nearest candidates (inf: none), the links seen both ways."""
-    cells, kk = cand.shape
-    best = np.full((cells, m), np.inf, dtype=np.float32)  # ascending
-    for i in range(cells):
-        for k in range(kk):
-            o = cand[i, k]
-            if o >= 0:
-                _insert(best, i, m, dist[i, k])
-                _insert(best, o, m, dist[i, k])
+    """(R*C,) mean distance of each cell to its m nearest candidates (inf: none), the links seen both ways.
+    Each distance goes into the ascending m smallest of both cells by a min / max network, without branches:
+    which of a cell's distances is smaller cannot be predicted, and mispredicted branches cost more than the
+    work."""
+    if m == 3:
+        best = _smallest3(cand, dist)
+    else:
+        best = _smallest(cand, dist, m)
+    cells = cand.shape[0]
     out = np.full(cells, np.inf)
     for i in range(cells):
         total, count = 0.0, 0
         for j in range(m):
-            if best[i, j] < np.inf:
-                total += best[i, j]
+            if best[j, i] < np.inf:
+                total += best[j, i]
                 count += 1
         if count:
             out[i] = total / count
     return out
+
+
+@njit(cache=True)
+def _smallest3(cand, dist):
+    """(3, R*C) the 3 smallest distances of each cell, ascending (inf: none); a cell's own in registers."""
+    cells, kk = cand.shape
+    b = np.full((3, cells), np.inf, dtype=np.float32)
+    for i in range(cells):
+        x0, x1, x2 = b[0, i], b[1, i], b[2, i]
+        for k in range(kk):
+            o = cand[i, k]
+            if o >= 0:
+                d = dist[i, k]
+                x2, x1, x0 = min(x2, max(x1, d)), min(x1, max(x0, d)), min(x0, d)
+                y0, y1, y2 = b[0, o], b[1, o], b[2, o]
+                b[2, o], b[1, o], b[0, o] = min(y2, max(y1, d)), min(y1, max(y0, d)), min(y0, d)
+        b[0, i], b[1, i], b[2, i] = x0, x1, x2
+    return b
+
+
+@njit(cache=True)
+def _smallest(cand, dist, m):
+    """(m, R*C) the m smallest distances of each cell, ascending (inf: none)."""
+    cells, kk = cand.shape
+    b = np.full((m, cells), np.inf, dtype=np.float32)
+    for i in range(cells):
+        for k in range(kk):
+            o = cand[i, k]
+            if o >= 0:
+                d = dist[i, k]
+                for j in range(m - 1, 0, -1):
+                    b[j, i] = min(b[j, i], max(b[j - 1, i], d))
+                    b[j, o] = min(b[j, o], max(b[j - 1, o], d))
+                b[0, i] = min(b[0, i], d)
+                b[0, o] = min(b[0, o], d)
+    return b
 
 
 @njit(cache=True, inline="always")
