@@ -66,6 +66,40 @@ def test_outlier_filter_keeps_surfaces_and_far_people():
     assert keep[len(xyz) :].mean() < 0.3
 
 
+def test_scan_columns_are_atan2s_even_at_column_edges():
+    """The scan's azimuth columns (a polynomial, atan2 near a column's edge) are those of float32 atan2, on points
+    placed on the edges of every column and just either side, for the column counts of real sensors."""
+    from lopf.detection.kernels import azimuth_columns
+
+    for cols in (1800, 1808, 2083, 4096):
+        edge = np.repeat(np.arange(cols), 7) + np.tile([0, 1e-12, -1e-12, 1e-7, -1e-7, 1e-5, 0.5], cols)
+        az = np.r_[edge * 2 * np.pi / cols, RNG.uniform(-np.pi, np.pi, 20_000)]
+        r = RNG.uniform(0.5, 120, len(az))
+        xyz = np.stack([r * np.cos(az), r * np.sin(az), np.zeros_like(az)], 1)
+        xyz = np.vstack([xyz, [[0, 0, 1], [-1, 0, 0], [-1, -0.0, 0], [1, -0.0, 0], [-1, -1e-300, 0]]])
+        want = np.arctan2(xyz[:, 1], xyz[:, 0]).astype(np.float32)
+        want[want < 0] += np.float32(2 * np.pi)
+        want = np.minimum((want * np.float32(cols / (2 * np.pi))).astype(np.int64), cols - 1)
+        assert np.array_equal(azimuth_columns(xyz, cols), want)
+
+
+@pytest.mark.parametrize("m", [1, 2, 3, 5])
+def test_mean_distance_to_the_nearest_candidates(m):
+    """The compiled mean distance of each point to its m nearest candidates, each link seen from both ends,
+    against the same from the candidate lists in numpy (a real VLP-16 frame)."""
+    pts = list(open_source(shared("veloview-testing-pcap/vlp-16-test-90deg-1-50-frames.pcap")))[10].points
+    xyz, ring = non_ground(pts)
+    nb = ScanNeighbourhood(xyz, ring)
+    cand, dist = nb._candidates()
+    links = [[] for _ in range(len(cand))]
+    for i, k in zip(*np.nonzero(cand >= 0), strict=True):
+        links[i].append(dist[i, k])
+        links[cand[i, k]].append(dist[i, k])
+    cell = np.array([np.mean(np.sort(d)[:m], dtype=np.float64) if d else np.inf for d in links])
+    own = ~nb.shared
+    assert np.array_equal(nb.mean_nn_distance(m)[own], cell[nb.cell_of_point[own]])
+
+
 def exact_euclidean(xyz, tol):
     """Euclidean cluster extraction as open3d does it (DBSCAN with min_points = 1)."""
     import open3d as o3d

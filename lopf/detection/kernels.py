@@ -318,25 +318,59 @@ def join_shared(xyz, shared, home, occupant, cand, cell_label, tol, first_free):
     return out
 
 
+@njit(cache=True, inline="always")
+def _atan2_approx(y, x):
+    """atan2 within 1.2e-5 rad, two to three times faster than libm's: a polynomial on the octant."""
+    ax, ay = abs(x), abs(y)
+    hi = max(ax, ay)
+    if hi == 0.0:
+        return 0.0
+    a = min(ax, ay) / hi
+    s = a * a
+    r = ((((0.0208351 * s - 0.0851330) * s + 0.1801410) * s - 0.3302995) * s + 0.9998660) * a
+    if ay > ax:
+        r = 0.5 * np.pi - r
+    if x < 0:
+        r = np.pi - r
+    return -r if y < 0 else r
+
+
+@njit(cache=True)
+def azimuth_columns(xyz, cols):
+    """(N,) azimuth column of each point: its azimuth in float32 from atan2, wrapped to [0, 2π), times cols / 2π.
+    The polynomial decides it unless it lies within `margin` columns of a column's edge (its error, float32's
+    rounding of the azimuth and of the product, and to spare); there atan2 does, so the columns are atan2's."""
+    n = len(xyz)
+    scale, two_pi = np.float32(cols / (2 * np.pi)), np.float32(2 * np.pi)
+    margin = 2e-5 * cols / (2 * np.pi) + 1e-3
+    out = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        t = _atan2_approx(xyz[i, 1], xyz[i, 0])
+        t = (t + 2 * np.pi if t < 0 else t) * (cols / (2 * np.pi))
+        col = int(t)
+        if margin < t - col < 1.0 - margin:
+            out[i] = col
+        else:
+            az = np.float32(np.arctan2(xyz[i, 1], xyz[i, 0]))
+            if az < 0:
+                az = az + two_pi
+            out[i] = min(int(az * scale), cols - 1)
+    return out
+
+
 @njit(cache=True)
 def scan_cells(xyz, ring, cols):
-    """Each point's cell ring × column (columns by azimuth, as float32), the nearest point of each cell (-1:
-    empty; among points at the same range, the last), and whether a point is not its cell's own."""
+    """Each point's cell ring × column (azimuth_columns), the nearest point of each cell (-1: empty; among
+    points at the same range, the last), and whether a point is not its cell's own."""
     n = len(xyz)
     rows = 1
     for i in range(n):
         rows = max(rows, ring[i] + 1)
-    scale = np.float32(cols / (2 * np.pi))
-    two_pi = np.float32(2 * np.pi)
-    cell = np.empty(n, dtype=np.int64)
+    cell = azimuth_columns(xyz, cols)
     occupant = np.full(rows * cols, -1, dtype=np.int64)
     best = np.full(rows * cols, np.inf)
     for i in range(n):
-        az = np.float32(np.arctan2(xyz[i, 1], xyz[i, 0]))
-        if az < 0:
-            az = az + two_pi
-        col = min(int(az * scale), cols - 1)
-        c = ring[i] * cols + col
+        c = ring[i] * cols + cell[i]
         cell[i] = c
         r2 = xyz[i, 0] * xyz[i, 0] + xyz[i, 1] * xyz[i, 1] + xyz[i, 2] * xyz[i, 2]
         if r2 <= best[c]:
