@@ -240,12 +240,16 @@ def components(valid_flat, cand, dist, tol_cell):
     for i in range(cells):
         if not valid_flat[i]:
             continue
+        ri, tol = _find(parent, i), tol_cell[i]  # the root of i's tree, kept as its links join others
         for k in range(kk):
             o = cand[i, k]
-            if o >= 0 and dist[i, k] < tol_cell[i]:
-                a, b = _find(parent, i), _find(parent, o)
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
+            if o >= 0 and dist[i, k] < tol:
+                ro = _find(parent, o)
+                if ro < ri:
+                    parent[ri] = ro
+                    ri = ro
+                elif ro > ri:
+                    parent[ro] = ri
     label = np.full(cells, -1, dtype=np.int64)
     root_label = np.full(cells, -1, dtype=np.int64)
     n = 0
