@@ -196,3 +196,33 @@ def dp_means(xy, pts, lam, iterations):
     if big:
         m = big
     return _nearest(xy, centres, m)[0]
+
+
+@njit(cache=True)
+def orient_axes(vec, mean):
+    """(K, 3, 3) rows e1, e2, e3 from eigenvectors in columns of ascending eigenvalues (K, 3, 3): largest
+    variance first, e1 pointing up, e2 to the left of the line of sight to the cluster's mean (or +y where the
+    cluster lies straight above or below the sensor), e3 = e1 × e2."""
+    k = len(vec)
+    axes = np.empty((k, 3, 3))
+    for c in range(k):
+        for r in range(3):
+            for a in range(3):
+                axes[c, r, a] = vec[c, a, 2 - r]
+        if axes[c, 0, 2] < 0:
+            for a in range(3):
+                axes[c, 0, a] = -axes[c, 0, a]
+        norm = np.sqrt(mean[c, 0] * mean[c, 0] + mean[c, 1] * mean[c, 1] + mean[c, 2] * mean[c, 2])
+        norm = max(norm, 1e-9)
+        sx, sy = mean[c, 0] / norm, mean[c, 1] / norm
+        lx, ly = -sy, sx  # (0, 0, 1) × sight
+        if not np.sqrt(lx * lx + ly * ly) > 1e-6:
+            lx, ly = 0.0, 1.0
+        if axes[c, 1, 0] * lx + axes[c, 1, 1] * ly < 0:
+            for a in range(3):
+                axes[c, 1, a] = -axes[c, 1, a]
+        e1, e2 = axes[c, 0], axes[c, 1]
+        axes[c, 2, 0] = e1[1] * e2[2] - e1[2] * e2[1]
+        axes[c, 2, 1] = e1[2] * e2[0] - e1[0] * e2[2]
+        axes[c, 2, 2] = e1[0] * e2[1] - e1[1] * e2[0]
+    return axes

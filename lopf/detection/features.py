@@ -85,11 +85,4 @@ def compute_features(xyz: np.ndarray, labels: np.ndarray, k: int, spec: FeatureS
 def principal_axes(cov: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """(K, 3, 3): rows e1, e2, e3 of each cluster, largest variance first, e1 up, e2 left of the line of sight."""
     _, vec = np.linalg.eigh(cov)  # ascending eigenvalues, eigenvectors in columns
-    axes = np.transpose(vec[:, :, ::-1], (0, 2, 1)).copy()  # rows, descending
-    axes[:, 0] *= np.where(axes[:, 0, 2] < 0, -1.0, 1.0)[:, None]
-    sight = mean / np.maximum(np.linalg.norm(mean, axis=1, keepdims=True), 1e-9)
-    left = np.cross(np.array([0.0, 0.0, 1.0]), sight)
-    left = np.where(np.linalg.norm(left, axis=1, keepdims=True) > 1e-6, left, np.array([0.0, 1.0, 0.0]))
-    axes[:, 1] *= np.where(np.sum(axes[:, 1] * left, axis=1) < 0, -1.0, 1.0)[:, None]
-    axes[:, 2] = np.cross(axes[:, 0], axes[:, 1])
-    return axes
+    return ck.orient_axes(np.ascontiguousarray(vec), np.ascontiguousarray(mean, dtype=np.float64))
