@@ -61,14 +61,13 @@ class GroundPlane:
         )
         if len(cand) < 20:
             return None
-        pts = xyz[cand]
-        sub = pts[self.rng.integers(0, len(pts), self.sample)] if len(pts) > self.sample else pts
+        sub = xyz[cand[self.rng.integers(0, len(cand), self.sample)] if len(cand) > self.sample else cand]
         found, n0, d0 = _best_plane(
             sub, self.rng.integers(0, len(sub), (self.iterations, 3)), self.min_nz, self.distance_m
         )
         if not found:
             return None
-        count, mean, cov = _close_moments(pts, n0, float(d0), self.distance_m)
+        count, mean, cov = _close_moments(xyz, cand, n0, float(d0), self.distance_m)
         if count < 3:
             return None
         n, d = _least_squares_plane(mean, cov)
@@ -123,24 +122,26 @@ def _candidates(xyz, max_range, max_z, has_prior, n, d, band):
 
 
 @njit(cache=True)
-def _close_moments(pts, n, d, dist):
-    """Count, mean and covariance of the points within dist of the plane (n, d)."""
+def _close_moments(xyz, idx, n, d, dist):
+    """Count, mean and covariance of the points xyz[idx] within dist of the plane (n, d)."""
     m = 0
     mean = np.zeros(3)
-    close = np.empty(len(pts), dtype=np.bool_)
-    for i in range(len(pts)):
-        close[i] = abs(pts[i, 0] * n[0] + pts[i, 1] * n[1] + pts[i, 2] * n[2] + d) < dist
-        if close[i]:
+    close = np.empty(len(idx), dtype=np.bool_)
+    for j in range(len(idx)):
+        i = idx[j]
+        close[j] = abs(xyz[i, 0] * n[0] + xyz[i, 1] * n[1] + xyz[i, 2] * n[2] + d) < dist
+        if close[j]:
             m += 1
             for a in range(3):
-                mean[a] += pts[i, a]
+                mean[a] += xyz[i, a]
     mean /= max(m, 1)
     cov = np.zeros((3, 3))
-    for i in range(len(pts)):
-        if close[i]:
+    for j in range(len(idx)):
+        if close[j]:
+            i = idx[j]
             for a in range(3):
                 for b in range(3):
-                    cov[a, b] += (pts[i, a] - mean[a]) * (pts[i, b] - mean[b])
+                    cov[a, b] += (xyz[i, a] - mean[a]) * (xyz[i, b] - mean[b])
     return m, mean, cov / max(m, 1)
 
 
