@@ -166,6 +166,36 @@ def test_dp_means_splits_two_people_side_by_side():
     assert np.unique(parts[:400]).size == 1 and np.unique(parts[400:]).size == 1 and parts[0] != parts[-1]
 
 
+def test_the_detectors_splits_are_dp_means_cluster_by_cluster():
+    """The compiled pass that splits a frame's wide clusters gives what dp_means gives each of them, with its
+    centres from above the hips where the whole body is in view (simulated people side by side and a crowd)."""
+    from lopf.detection.clustering import Clusterer, cluster_boxes
+
+    clusterer, seen = Clusterer(), 0
+    for name in ("side-by-side", "crowd"):
+        xyz, ring = non_ground(sim_frame(name, seed=3, i=10)[0].points)
+        lab = euclidean_clusters(xyz, ScanNeighbourhood(xyz, ring), 0.25)
+        lab[np.isin(lab, np.flatnonzero(np.bincount(lab[lab >= 0]) < 10))] = -1
+        keep = lab >= 0
+        p, lab = xyz[keep], np.unique(lab[keep], return_inverse=True)[1]
+        k = int(lab.max()) + 1
+        boxes = cluster_boxes(p, lab, k)
+        got, got_k = clusterer._split(p, lab, boxes, k)
+        want, want_k = lab.copy(), k
+        width = np.maximum(boxes.size[:, 0], boxes.size[:, 1])
+        for c in np.flatnonzero((width >= 0.7) & (width <= 2 * 1.2 + 0.45) & (boxes.size[:, 2] >= 0.3)):
+            idx = np.flatnonzero(lab == c)
+            z = p[idx, 2]
+            fit = z >= z.max() - 0.45 * np.ptp(z) if np.ptp(z) >= Clusterer.WHOLE_BODY_M else None
+            parts = dp_means(p[idx, :2], 0.45, fit)
+            for part in range(1, int(parts.max()) + 1):
+                want[idx[parts == part]] = want_k
+                want_k += 1
+            seen += 1
+        assert got_k == want_k and np.array_equal(got, want)
+    assert seen >= 2
+
+
 def test_two_people_side_by_side_become_two_clusters():
     people = [PersonSpec(id=k + 1, path=[(2.0, 0.35 * (1 if k else -1))], pauses=[0.0], build=1.0) for k in range(2)]
     spec = ScenarioSpec(name="pair", frames=1, extent=(-10, 10, -10, 10), people=people, robot=RobotSpec(), target_id=1)

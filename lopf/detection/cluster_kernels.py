@@ -226,3 +226,58 @@ def orient_axes(vec, mean):
         axes[c, 2, 1] = e1[2] * e2[0] - e1[0] * e2[2]
         axes[c, 2, 2] = e1[0] * e2[1] - e1[1] * e2[0]
     return axes
+
+
+@njit(cache=True)
+def split_clusters(p, lab, wide, k, lam, whole_body_m, sample, iterations):
+    """dp-means on the ground positions of the clusters `wide` (labels of lab, of the points p): each part
+    after the first becomes cluster k, k + 1, ... (the new lab, k). Where a cluster is at least whole_body_m
+    tall the centres come from its points in the top 45% of its height, at most `sample` of them evenly spread
+    (as np.linspace picks them); see lopf.detection.clustering."""
+    out = lab.copy()
+    n = len(lab)
+    for c in wide:
+        cnt = 0
+        for i in range(n):
+            if lab[i] == c:
+                cnt += 1
+        idx = np.empty(cnt, dtype=np.int64)
+        xy = np.empty((cnt, 2))
+        j = 0
+        top, bottom = -np.inf, np.inf
+        for i in range(n):
+            if lab[i] == c:
+                idx[j] = i
+                xy[j, 0], xy[j, 1] = p[i, 0], p[i, 1]
+                top, bottom = max(top, p[i, 2]), min(bottom, p[i, 2])
+                j += 1
+        height = top - bottom
+        whole = height >= whole_body_m
+        low = top - 0.45 * height
+        nf = 0
+        for j in range(cnt):
+            if not whole or p[idx[j], 2] >= low:
+                nf += 1
+        fit = np.empty((nf, 2))
+        f = 0
+        for j in range(cnt):
+            if not whole or p[idx[j], 2] >= low:
+                fit[f, 0], fit[f, 1] = xy[j, 0], xy[j, 1]
+                f += 1
+        if nf > sample:
+            step = (nf - 1) / (sample - 1)
+            picked = np.empty((sample, 2))
+            for s in range(sample):
+                q = nf - 1 if s == sample - 1 else int(s * step)
+                picked[s, 0], picked[s, 1] = fit[q, 0], fit[q, 1]
+            fit = picked
+        parts = dp_means(xy, fit, lam, iterations)
+        top_part = 0
+        for j in range(cnt):
+            top_part = max(top_part, parts[j])
+        for part in range(1, top_part + 1):
+            for j in range(cnt):
+                if parts[j] == part:
+                    out[idx[j]] = k
+            k += 1
+    return out, k

@@ -66,6 +66,7 @@ class Clusterer:
     """Points (already free of ground and outliers) -> clusters of plausible size."""
 
     WHOLE_BODY_M = 1.2  # a cluster this tall shows a body from the legs up
+    DP_SAMPLE, DP_ITERATIONS = 128, 6  # dp-means' defaults (dp_means)
 
     def __init__(
         self,
@@ -134,7 +135,9 @@ class Clusterer:
         return out, Boxes(boxes.centroid[ok], boxes.size[ok], boxes.yaw[ok])
 
     def _split(self, p: np.ndarray, lab: np.ndarray, boxes: Boxes, k: int) -> tuple[np.ndarray, int]:
-        """dp-means on the ground positions of clusters wide enough to hold two people."""
+        """dp-means on the ground positions of clusters wide enough to hold two people: where the whole body is
+        in view, the centres come from above the hips (a walker's legs in stride spread wider than lambda, two
+        people's torsos and heads stand apart). One compiled pass does what dp_means does cluster by cluster."""
         width = np.maximum(boxes.size[:, 0], boxes.size[:, 1])
         wide = np.flatnonzero(
             (width >= self.split_min_width)
@@ -143,16 +146,7 @@ class Clusterer:
         )
         if len(wide) == 0:
             return lab, k
-        out = lab.copy()
-        for c in wide:
-            idx = np.flatnonzero(lab == c)
-            z = p[idx, 2]
-            top, height = z.max(), np.ptp(z)
-            # where the whole body is in view, the centres come from above the hips: a walker's legs in
-            # stride spread wider than lambda, two people's torsos and heads stand apart
-            fit = z >= top - 0.45 * height if height >= self.WHOLE_BODY_M else None
-            parts = dp_means(p[idx, :2], self.lam, fit)
-            for part in range(1, int(parts.max()) + 1):
-                out[idx[parts == part]] = k
-                k += 1
-        return out, k
+        p = np.ascontiguousarray(p, dtype=np.float64)
+        return ck.split_clusters(
+            p, lab, wide, k, float(self.lam), self.WHOLE_BODY_M, self.DP_SAMPLE, self.DP_ITERATIONS
+        )
