@@ -387,6 +387,16 @@ def scan_cells(xyz, ring, cols):
 
 
 @njit(cache=True)
+def kept_cells(occupant, alive):
+    """(R*C,) whether each cell holds a point (occupant, -1: none) that is kept (alive)."""
+    out = np.zeros(len(occupant), dtype=np.bool_)
+    for c in range(len(occupant)):
+        o = occupant[c]
+        out[c] = o >= 0 and alive[o]
+    return out
+
+
+@njit(cache=True)
 def region_of_interest(x, y, z, min_range, max_range):
     """Indices and float64 xyz of the finite points with min_range <= range <= max_range."""
     n = len(x)

@@ -51,9 +51,7 @@ class ScanNeighbourhood(_Ranges):
 
     def _valid(self) -> np.ndarray:
         """(R*C,) the cells whose point is kept."""
-        filled = self.occupant >= 0
-        filled[filled] = self.alive[self.occupant[filled]]
-        return filled
+        return kernels.kept_cells(self.occupant, self.alive)
 
     def _candidates(self) -> tuple[np.ndarray, np.ndarray]:
         """(R*C, K) candidate cells of each cell (-1: none) and the distances to them (inf: none): the next two

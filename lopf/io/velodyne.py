@@ -264,12 +264,14 @@ class RotationAssembler:
 
 
 class StreamDecoder:
-    """Decodes the rotation being assembled as its packets come, `chunk` packets at a time, so that when its last
-    packet arrives only the packets since are left: `update` after each packet, `finish` with the rotation
-    done. The Frame is the one `PacketDecoder.decode` gives the whole rotation, point for point."""
+    """Decodes the rotation being assembled as its packets come, `chunk` packets at a time, and one at a time over
+    its last `chunk` packets (as long as the last rotation was), so that when its last packet arrives only that
+    one is left: `update` after each packet, `finish` with the rotation done. The Frame is the one
+    `PacketDecoder.decode` gives the whole rotation, point for point."""
 
     def __init__(self, decoder: PacketDecoder, chunk: int = 8):
         self.decoder, self.chunk = decoder, chunk
+        self._last_len = 0  # packets of the last rotation finished
         self._rot: Rotation | None = None
         self._parts: list[np.ndarray] = []
         self._done = 0  # packets of self._rot decoded
@@ -293,7 +295,8 @@ class StreamDecoder:
         if not rot.packets:
             return
         self._follow(rot)
-        if len(rot.packets) - 1 - self._done >= self.chunk:
+        waiting = len(rot.packets) - 1 - self._done
+        if waiting >= self.chunk or (waiting and len(rot.packets) >= self._last_len - self.chunk):
             self._decode(rot, len(rot.packets) - 1, 12)
 
     def finish(self, rot: Rotation) -> Frame:
@@ -302,6 +305,7 @@ class StreamDecoder:
         if self._done < len(rot.packets):
             self._decode(rot, len(rot.packets), rot.end_block)
         parts, self._rot, self._parts = self._parts, None, []
+        self._last_len = len(rot.packets)
         # joined as bytes: numpy copies a packed structured array field by field, 30 times slower
         points = parts[0] if len(parts) == 1 else np.concatenate([p.view(np.uint8) for p in parts]).view(POINT_DTYPE)
         return self.decoder.frame(rot, points)
