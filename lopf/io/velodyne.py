@@ -265,9 +265,9 @@ class RotationAssembler:
 
 class StreamDecoder:
     """Decodes the rotation being assembled as its packets come, `chunk` packets at a time, and one at a time over
-    its last `chunk` packets (as long as the last rotation was), so that when its last packet arrives only that
-    one is left: `update` after each packet, `finish` with the rotation done. The Frame is the one
-    `PacketDecoder.decode` gives the whole rotation, point for point."""
+    its last `chunk` packets (counted from the length of the rotation before), so that when its last packet
+    arrives only that one is left: `update` after each packet, `finish` with the rotation done. The Frame is the
+    one `PacketDecoder.decode` gives the whole rotation, point for point."""
 
     def __init__(self, decoder: PacketDecoder, chunk: int = 8):
         self.decoder, self.chunk = decoder, chunk
