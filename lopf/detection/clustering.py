@@ -19,8 +19,11 @@ def euclidean_clusters(xyz: np.ndarray, nb, tolerance_m: float, tolerance_per_m:
     return nb.components(tol).astype(np.int64)
 
 
+DP_ITERATIONS, DP_SAMPLE = 6, 128  # dp-means' iterations, and the most points its centres are found on
+
+
 def dp_means(
-    xy: np.ndarray, lam: float, fit: np.ndarray | None = None, iterations: int = 6, sample: int = 128
+    xy: np.ndarray, lam: float, fit: np.ndarray | None = None, iterations: int = DP_ITERATIONS, sample: int = DP_SAMPLE
 ) -> np.ndarray:
     """DP-means (Kulis & Jordan 2012) on ground positions: a point farther than lam from every centre opens a
     new one. The centres are found on the points `fit` (default all; at most `sample` of them) and centres
@@ -66,7 +69,6 @@ class Clusterer:
     """Points (already free of ground and outliers) -> clusters of plausible size."""
 
     WHOLE_BODY_M = 1.2  # a cluster this tall shows a body from the legs up
-    DP_SAMPLE, DP_ITERATIONS = 128, 6  # dp-means' defaults (dp_means)
 
     def __init__(
         self,
@@ -147,6 +149,4 @@ class Clusterer:
         if len(wide) == 0:
             return lab, k
         p = np.ascontiguousarray(p, dtype=np.float64)
-        return ck.split_clusters(
-            p, lab, wide, k, float(self.lam), self.WHOLE_BODY_M, self.DP_SAMPLE, self.DP_ITERATIONS
-        )
+        return ck.split_clusters(p, lab, wide, k, float(self.lam), self.WHOLE_BODY_M, DP_SAMPLE, DP_ITERATIONS)

@@ -192,11 +192,9 @@ class FastLoPFNet:
                     w.shape[1],
                 )
         self.dense = {
-            k: (sd[f"{k}.weight"].T.copy(), sd[f"{k}.bias"])
-            for k in ("branch_2d.0", "branch_3d.dense", "head")
-            if f"{k}.weight" in sd
+            k: (sd[f"{k}.weight"].T.copy(), sd[f"{k}.bias"]) for k in ("branch_2d.0", "head") if f"{k}.weight" in sd
         }
-        if "branch_3d.dense.weight" in sd:  # (out, in), as torch keeps it
+        if "branch_3d.dense.weight" in sd:  # (out, in), as torch keeps it: applied as W x^T
             self.dense_t = (np.ascontiguousarray(sd["branch_3d.dense.weight"]), sd["branch_3d.dense.bias"])
 
     CHUNK = 4  # clusters whose im2col matrix goes to one product: it stays in the core's cache
