@@ -460,7 +460,7 @@ def eval_suite(
     folder = new_results_dir(out, "eval")
     raw = run_all(cfgs, chosen, seed_list, frames, jobs, log=lambda m: typer.echo(m, err=True))
     results = {name: {sc: aggregate(runs) for sc, runs in by_scenario.items()} for name, by_scenario in raw.items()}
-    text = markdown(results, seed_list)
+    text = markdown(results, seed_list, raw)
     (folder / "eval.md").write_text(text)
     (folder / "eval.json").write_text(
         json.dumps({"seeds": seed_list, "runs": raw, "aggregate": results}, indent=2) + "\n"

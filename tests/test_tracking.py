@@ -492,6 +492,23 @@ def test_frames_out_of_order_repeated_and_after_a_gap():
     assert dict(f.issues) == {"frames out of time order": 1, "repeated frames": 1, "gaps over 1 s": 1}
 
 
+def test_eval_tables_show_every_seed_when_there_are_several():
+    """The goals hold run by run: a mean TT over seeds can hide one bad seed, so each seed gets its cell."""
+    from lopf.eval.suite import aggregate, markdown
+
+    base = {"ids": 0, "recaptures_correct": 1, "MOTA": 0.8, "IDF1": 0.7, "PPV": 0.9, "recall": 0.9, "ms_p50": 30.0}
+    runs = [
+        {"seed": 2001, "tt": 0.99, "swaps": 0, "recaptures_wrong": 0, **base},
+        {"seed": 2002, "tt": 0.738, "swaps": 1, "recaptures_wrong": 3, **base, "ids": 2},
+    ]
+    agg = aggregate(runs)
+    assert "seed" not in agg and agg["swaps"] == 1 and agg["ids"] == 2 and agg["tt"] == pytest.approx(0.864)
+    text = markdown({"ours": {"cluttered-4": agg}}, [2001, 2002], {"ours": {"cluttered-4": runs}})
+    assert "| cluttered-4 | 0.864 | 2 | 1 |" in text
+    assert "| scenario | seed 2001 | seed 2002 |" in text
+    assert "| cluttered-4 | 0.990 | 0.738, 1 swap, 2 id changes, 3 wrong recaptures |" in text
+
+
 def test_eval_writes_the_comparison_tables(tmp_path):
     proc = run_lopf("eval", "truth-poses", "no-reid", "-s", "standing", "--seeds", "21", "-n", 25, "--out", tmp_path)
     folder = next(tmp_path.iterdir())
@@ -500,6 +517,7 @@ def test_eval_writes_the_comparison_tables(tmp_path):
     assert "configurations side by side" in text and text in proc.stdout
     runs = json.loads((folder / "eval.json").read_text())["runs"]["truth-poses"]["standing"]
     assert runs[0]["frames"] == 25 and 0 <= runs[0]["tt"] <= 1 and runs[0]["track_target_ms_p50"] > 0
+    assert runs[0]["seed"] == 21 and "TT by seed" not in text  # one seed: no table by seed
     bad = run_lopf("eval", "nonsense", "--out", tmp_path, check=False)
     assert bad.returncode == 2 and "not a built-in configuration" in bad.stderr
     # the same runs in two processes at once give the same metrics (only the timings differ)

@@ -68,7 +68,7 @@ def run_one(cfg: LopfConfig, scenario: str, seed: int, frames: int | None = None
             detection.add(frame.xyz, r.clusters, truth)
     finally:
         follower.close()
-    out = tracking.summary()
+    out = {"seed": seed, **tracking.summary()}
     det = detection.summary()
     out.update(
         PPV=det["PPV"],
@@ -133,6 +133,8 @@ def aggregate(runs: list[dict]) -> dict:
     """Means of the rates, sums of the counts, over the seeds of one scenario and configuration."""
     out = {}
     for key in runs[0]:
+        if key == "seed":
+            continue
         vals = [r[key] for r in runs if r.get(key) is not None]
         if not vals or not isinstance(vals[0], (int, float)):
             continue
@@ -142,8 +144,19 @@ def aggregate(runs: list[dict]) -> dict:
     return out
 
 
-def markdown(results: dict, seeds: list[int]) -> str:
-    """results: {config: {scenario: aggregate}}."""
+def seed_cell(run: dict) -> str:
+    """One run in a word: its TT, and its swaps, id changes and wrong recaptures where there are any."""
+    text = "n/a" if run.get("tt") is None else f"{run['tt']:.3f}"
+    for key, word in (("swaps", "swap"), ("ids", "id change"), ("recaptures_wrong", "wrong recapture")):
+        n = run.get(key) or 0
+        if n:
+            text += f", {n} {word}{'s' if n > 1 else ''}"
+    return text
+
+
+def markdown(results: dict, seeds: list[int], raw: dict | None = None) -> str:
+    """results: {config: {scenario: aggregate}}; raw ({config: {scenario: [run per seed]}}), with several seeds:
+    a table of TT and mistakes seed by seed as well, since the goals hold for every run, not for the mean."""
     lines = [f"# lopf eval: the scenario suite, seeds {', '.join(map(str, seeds))}", ""]
     for config, by_scenario in results.items():
         lines += [f"## {config}", "", "| scenario | " + " | ".join(c[1] for c in COLUMNS) + " |"]
@@ -152,6 +165,12 @@ def markdown(results: dict, seeds: list[int]) -> str:
             cells = [fmt.format(agg[k]) if agg.get(k) is not None else "n/a" for k, _, fmt in COLUMNS]
             lines.append(f"| {scenario} | " + " | ".join(cells) + " |")
         lines.append("")
+        if raw is not None and len(seeds) > 1:
+            lines += [f"TT by seed ({config}), with the run's swaps, id changes and wrong recaptures:", ""]
+            lines += ["| scenario | " + " | ".join(f"seed {s}" for s in seeds) + " |", "|---" * (len(seeds) + 1) + "|"]
+            for scenario, runs in raw[config].items():
+                lines.append(f"| {scenario} | " + " | ".join(seed_cell(r) for r in runs) + " |")
+            lines.append("")
     if len(results) > 1:
         lines += ["## configurations side by side (mean over scenarios)", ""]
         keys = [
