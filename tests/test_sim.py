@@ -171,6 +171,16 @@ def test_every_seed_builds():
             assert spec.people and spec.frames == 1, (name, seed)
 
 
+def test_crossers_do_not_start_inside_each_other():
+    """Crossers wait at their start until they set off: two on the same side never stand in one place (seeds
+    2001, 2002 and 2009 once put two bodies 0.02 m apart)."""
+    for seed in range(100):
+        starts = [p.path[0] for p in make_scenario("crossing", seed=seed, frames=1).people[1:]]
+        for i in range(len(starts)):
+            for j in range(i + 1, len(starts)):
+                assert np.hypot(starts[i][0] - starts[j][0], starts[i][1] - starts[j][1]) >= 0.5, (seed, starts)
+
+
 @pytest.mark.parametrize("name", ["cluttered-4", "side-by-side", "campus-follow", "crossing"])
 def test_labels_agree_with_the_points(name: str):
     """Every point of a person or a compact thing lies in that object's box, and num_points counts them."""

@@ -185,10 +185,15 @@ def crossing(rng):
         rng.uniform(0.9, 1.3, 5).round(3).tolist(),
         [1.0, 0.5, 0.5, 0.5, 0.5, 2.0],
     )
-    crossers = []
+    crossers, starts = [], []
     for k in range(int(rng.integers(2, 4))):
         x = float(rng.uniform(1.8, far - 1.2))
         sgn = 1 if k % 2 == 0 else -1
+        for _ in range(20):  # not standing in another crosser waiting on the same side
+            if all(abs(x - x2) >= 0.5 for x2, s2 in starts if s2 == sgn):
+                break
+            x = float(rng.uniform(1.8, far - 1.2))
+        starts.append((x, sgn))
         crossers.append(
             person(
                 rng,
