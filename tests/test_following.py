@@ -124,3 +124,27 @@ def test_closed_loop_with_a_fixed_latency_repeats_exactly():
         runs.append((commands, sim.robot.xy_yaw(5.0)))
     assert runs[0] == runs[1]
     assert any(v != 0.0 for v, _ in runs[0][0]), "the robot never moved"
+
+
+def test_demo_over_several_seeds(tmp_path):
+    """scripts/demo_seeds.py runs the closed-loop demo seed by seed, each into its own results folder."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from conftest import ROOT
+
+    script = [sys.executable, str(ROOT / "scripts" / "demo_seeds.py")]
+    args = ["--seconds", "4", "--jobs", "2", "--out", str(tmp_path)]
+    proc = subprocess.run([*script, "--seeds", "0-1", *args, "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads(proc.stdout)
+    assert [r["seed"] for r in rows] == [0, 1] and len({r["folder"] for r in rows}) == 2
+    for r in rows:
+        assert 0 <= r["tt"] <= 1 and sum(r["commands"].values()) == 40
+        assert json.loads((Path(r["folder"]) / "metrics.json").read_text())["scenario"]["seed"] == r["seed"]
+    table = subprocess.run([*script, "--seeds", "1", *args], capture_output=True, text=True, timeout=600).stdout
+    assert table.startswith("| seed | TT |") and "| 1 | " in table and "of 1 seeds meet the goal" in table
+    bad = subprocess.run([*script, "--seeds", "a-b"], capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "is not a range" in bad.stderr
