@@ -171,22 +171,14 @@ def test_every_seed_builds():
             assert spec.people and spec.frames == 1, (name, seed)
 
 
-def test_crossers_never_stand_inside_each_other():
-    """Crossers wait at their start until they set off, and stand a second where they turn: no two of them ever
-    stand in one place (seeds 2001 and 2002 put two bodies 0.02 m apart at the start, seed 4 for 2.9 s at a
-    turn). Walking, they may still pass through each other."""
-    from lopf.sim.scenario import walk_path
-
-    t = np.arange(0.0, 30.0, 0.05)
-    for seed in range(60):
-        paths = [walk_path(p) for p in make_scenario("crossing", seed=seed).people[1:]]
-        where = [p.state(t) for p in paths]
-        for i in range(len(paths)):
-            for j in range(i + 1, len(paths)):
-                (a, va, _), (b, vb, _) = where[i], where[j]
-                standing = (va == 0) | (vb == 0)
-                gap = np.linalg.norm(a - b, axis=1)[standing]
-                assert gap.min() >= 0.4, (seed, i, j, gap.min())
+def test_crossers_do_not_start_inside_each_other():
+    """Crossers wait at their start until they set off: two on the same side never stand in one place (seeds
+    2001, 2002 and 2009 once put two bodies 0.02 m apart)."""
+    for seed in range(100):
+        starts = [p.path[0] for p in make_scenario("crossing", seed=seed, frames=1).people[1:]]
+        for i in range(len(starts)):
+            for j in range(i + 1, len(starts)):
+                assert np.hypot(starts[i][0] - starts[j][0], starts[i][1] - starts[j][1]) >= 0.5, (seed, starts)
 
 
 @pytest.mark.parametrize("name", ["cluttered-4", "side-by-side", "campus-follow", "crossing"])

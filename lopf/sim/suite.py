@@ -185,19 +185,15 @@ def crossing(rng):
         rng.uniform(0.9, 1.3, 5).round(3).tolist(),
         [1.0, 0.5, 0.5, 0.5, 0.5, 2.0],
     )
-    crossers, lines = [], []
-    for _ in range(int(rng.integers(2, 4))):
-        k = len(crossers)
+    crossers, starts = [], []
+    for k in range(int(rng.integers(2, 4))):
+        x = float(rng.uniform(1.8, far - 1.2))
         sgn = 1 if k % 2 == 0 else -1
-        # each crosser waits at its start and stands a second where it turns, where another may be waiting to
-        # start: the crossers' lines lie 0.8 m apart at least, so that nobody stands inside anybody
-        for _ in range(50):
-            x = float(rng.uniform(1.8, far - 1.2))
-            if all(abs(x - x2) >= 0.8 for x2 in lines):
+        for _ in range(20):  # not standing in another crosser waiting on the same side
+            if all(abs(x - x2) >= 0.5 for x2, s2 in starts if s2 == sgn):
                 break
-        else:
-            continue  # no room for another line
-        lines.append(x)
+            x = float(rng.uniform(1.8, far - 1.2))
+        starts.append((x, sgn))
         crossers.append(
             person(
                 rng,
