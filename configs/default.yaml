@@ -51,6 +51,8 @@ odometry:
   ground: keep  # kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open uneven ground, they pull the estimate sideways)
   min_points: 300  # kiss_icp: a frame with fewer points is a failed frame
   max_jump_m: 0.5  # kiss_icp: a frame whose pose is this far from the motion so far is a failed frame
+  max_speed_mps: 3.0  # kiss_icp: a frame whose pose moved faster than this from the last one is a failed frame (the robot cannot; without it, accepted jumps add up, each within max_jump_m of the motion so far)
+  max_turn_radps: 4.0  # kiss_icp: a frame whose pose turned faster than this from the last one is a failed frame
   background: null  # kiss_icp: register in a separate process, off the frame loop; a frame's pose is then predicted from the last registered ones (default: on in lopf live, off elsewhere, where results must repeat)
 tracking:
   filter: ukf  # a filter per person: ukf | pf (particle filter)

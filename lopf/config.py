@@ -117,6 +117,15 @@ class OdometryConfig(Strict):
     max_jump_m: float = Field(
         0.5, gt=0, description="kiss_icp: a frame whose pose is this far from the motion so far is a failed frame"
     )
+    max_speed_mps: float = Field(
+        3.0,
+        gt=0,
+        description="kiss_icp: a frame whose pose moved faster than this from the last one is a failed frame (the "
+        "robot cannot; without it, accepted jumps add up, each within max_jump_m of the motion so far)",
+    )
+    max_turn_radps: float = Field(
+        4.0, gt=0, description="kiss_icp: a frame whose pose turned faster than this from the last one is a failed frame"
+    )
     background: bool | None = Field(
         None,
         description="kiss_icp: register in a separate process, off the frame loop; a frame's pose is then predicted "

@@ -12,8 +12,11 @@ in the world however the robot moves.
 With `odometry.ground: drop`, KISS-ICP registers only the points the detector does not call ground: on open,
 uneven ground outdoors the ground pulls its estimate sideways (`scripts/odometry_error.py`).
 
-When KISS-ICP fails on a frame (an exception, too few points, or a step far from the motion so far) the pose
-is extrapolated from the last motion instead, the failure is counted and logged once.
+When KISS-ICP fails on a frame (an exception, too few points, a step far from the motion so far, or a motion
+faster than the robot can make: `max_speed_mps`, `max_turn_radps`) the pose is extrapolated from the last motion
+instead, the failure is counted and logged once. Without the bound on speed, registrations each within
+`max_jump_m` of the motion so far added up, and the extrapolated motion with them: in `campus-follow` the world
+frame ran away at 6 m/s.
 """
 
 from __future__ import annotations
@@ -154,6 +157,7 @@ class Registration:
     def register(self, xyz: np.ndarray, stamps: np.ndarray, stamp_ns: int, index: int) -> np.ndarray:
         if self.last_ns is not None and stamp_ns <= self.last_ns:
             return self.last  # out of order or repeated: the pose stays
+        dt = None if self.last_ns is None else (stamp_ns - self.last_ns) * 1e-9
         self.last_ns = stamp_ns
         guess = _rigid(self.last @ self.delta)
         try:
@@ -164,6 +168,11 @@ class Registration:
             step = np.linalg.norm((np.linalg.inv(guess) @ pose)[:3, 3])
             if not np.isfinite(pose).all() or step > self.cfg.max_jump_m:
                 raise ValueError(f"a jump of {step:.2f} m from the motion so far")
+            if dt:
+                motion = np.linalg.inv(self.last) @ pose
+                speed, turn = np.linalg.norm(motion[:3, 3]) / dt, _angle(motion[:3, :3]) / dt
+                if speed > self.cfg.max_speed_mps or turn > self.cfg.max_turn_radps:
+                    raise ValueError(f"a motion of {speed:.1f} m/s, {turn:.1f} rad/s")
         except Exception as err:  # kiss-icp raises from C++; anything it does wrong is a failed frame
             self.failures += 1
             if self.failures == 1:
@@ -373,9 +382,14 @@ def scaled_motion(delta: np.ndarray, f: float) -> np.ndarray:
     return out
 
 
+def _angle(R: np.ndarray) -> float:
+    """The angle (rad) of the rotation matrix R."""
+    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+
+
 def _rotation_log(R: np.ndarray) -> np.ndarray:
     """The rotation vector of the rotation matrix R."""
-    angle = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    angle = _angle(R)
     vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
     if angle < 1e-6:
         return 0.5 * vee  # sin(angle) / angle -> 1

@@ -280,10 +280,12 @@ def test_vibration_shakes_the_sensor():
 
 
 def test_intensity_follows_reflectivity():
-    frame, _ = Simulation(make_scenario("campus-follow", seed=4, frames=1)).frame(0)
-    cls = frame.points["class"]
-    signs = frame.points["intensity"][cls == 12]  # retroreflective sign plates on their posts
-    assert signs.max() > 120 and np.median(frame.points["intensity"][cls == 0]) < 40
+    points = np.concatenate(
+        [Simulation(make_scenario("campus-follow", seed=s, frames=1)).frame(0)[0].points for s in (4, 5, 6)]
+    )
+    cls = points["class"]
+    signs = points["intensity"][cls == 12]  # retroreflective sign plates on their posts
+    assert len(signs) and signs.max() > 120 and np.median(points["intensity"][cls == 0]) < 40
 
 
 def digest(folder: Path) -> dict[str, str]:
@@ -387,3 +389,36 @@ def test_scripted_robot_path_and_frozen_sweeps():
     frozen, _ = Simulation(spec).frame(1)
     # a moving sensor sees the wall ahead come nearer during the sweep; a frozen one does not
     assert len(moving) != len(frozen) or not np.array_equal(moving.xyz, frozen.xyz)
+
+
+@pytest.mark.parametrize("name", ["room-single", "cluttered-4", "campus-follow", "vibration"])
+def test_the_trailing_robot_drives_and_turns_as_a_robot_can(name):
+    """The scripted robot never jumps along the walker's path after a wait (it did, at up to 9 m/s) nor pivots
+    at a sharp corner (up to 5 rad/s): at most 2 m/s and 1.5 rad/s of yaw, over many seeds."""
+    from lopf.sim.scenario import build
+
+    for seed in range(6):
+        spec = make_scenario(name, seed=seed)
+        _, robot = build(spec)
+        t = np.arange(0.0, spec.frames / spec.rate_hz, 0.05)
+        pose = np.array([robot.xy_yaw(s) for s in t])
+        speed = np.hypot(*np.diff(pose[:, :2], axis=0).T) / 0.05
+        turn = np.abs((np.diff(pose[:, 2]) + np.pi) % (2 * np.pi) - np.pi) / 0.05
+        assert speed.max() < 2.0 * 1.02 and turn.max() < 1.5 * 1.02, (seed, speed.max(), turn.max())
+        assert np.percentile(speed, 90) > 0.5  # and it does follow
+
+
+@pytest.mark.parametrize("name", ["side-by-side", "crowd", "campus-follow", "vibration"])
+def test_a_trailed_target_is_not_boxed_in(name):
+    """Where the target's random walk found no free leg that keeps clear of the trailing robot (at the edge of
+    the area, or among things), it stood still for the rest of the run: campus-follow seed 2000 stood for 176 of
+    180 s, side-by-side and crowd on a third of the seeds. Boxed in, it now takes shorter legs and may pass the
+    robot closer; every seed's target walks for more than half the run (it pauses at random too)."""
+    from lopf.sim.scenario import walk_path
+
+    for seed in range(12):
+        spec = make_scenario(name, seed=seed)
+        path = walk_path(next(p for p in spec.people if p.id == spec.target_id))
+        t = np.arange(0.0, spec.frames / spec.rate_hz, 0.1)
+        speed = np.hypot(*np.diff(path.state(t)[0], axis=0).T) / 0.1
+        assert (speed > 0.1).mean() > 0.5, (seed, (speed > 0.1).mean())

@@ -235,15 +235,17 @@ def random_walk(
     pts = [np.asarray(p, float) for p in (walked or [start])]
     n_before = len(pts)
     for k in range(legs):
-        for attempt in range(80):
+        for attempt in range(160):
             if k == 0 and first_heading is not None and attempt < 20:  # straight on, shorter if need be
                 ang = first_heading
                 length = leg_m[1] - (leg_m[1] - min(leg_m[0], 2.0)) * attempt / 19
             else:
                 ang = rng.uniform(-np.pi, np.pi)
-                length = rng.uniform(*leg_m) * (1.0 if attempt < 40 else 0.6)
+                length = rng.uniform(*leg_m) * (1.0 if attempt < 40 else 0.6 if attempt < 60 else 0.3)
             nxt = pts[-1] + length * np.array([np.cos(ang), np.sin(ang)])
-            if lay.segment_free(pts[-1], nxt, clearance) and (follower is None or _clear_of(follower, pts, nxt)):
+            gap = None if attempt < 60 else 0.5  # boxed in (at an edge, say): shorter legs, and a turn that passes
+            # the robot closer
+            if lay.segment_free(pts[-1], nxt, clearance) and (follower is None or _clear_of(follower, pts, nxt, gap)):
                 pts.append(nxt)
                 break
         else:
@@ -254,8 +256,10 @@ def random_walk(
     return [tuple(p.round(3)) for p in new], speeds, [round(p, 3) for p in pauses]
 
 
-def _clear_of(f: Follower, pts: list[np.ndarray], nxt: np.ndarray) -> bool:
-    """Whether walking pts[-1] -> nxt keeps the walker min_gap_m from the follower trailing on the track."""
+def _clear_of(f: Follower, pts: list[np.ndarray], nxt: np.ndarray, gap: float | None = None) -> bool:
+    """Whether walking pts[-1] -> nxt keeps the walker `gap` (default: min_gap_m) from the follower trailing on the
+    track."""
+    gap = f.min_gap_m if gap is None else gap
     track = np.vstack([f.start, *pts])
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(track, axis=0), axis=1))])
     leg = nxt - pts[-1]
@@ -265,7 +269,7 @@ def _clear_of(f: Follower, pts: list[np.ndarray], nxt: np.ndarray) -> bool:
         if s <= 0 or s >= arc[-1]:
             continue
         robot = np.array([np.interp(s, arc, track[:, 0]), np.interp(s, arc, track[:, 1])])
-        if np.hypot(*(pts[-1] + a / length * leg - robot)) < f.min_gap_m:
+        if np.hypot(*(pts[-1] + a / length * leg - robot)) < gap:
             return False
     return True
 

@@ -87,7 +87,10 @@ class PathRobot(Robot):
 
 class TrailingRobot(Robot):
     """Trails a walker along the walker's own path, `distance_m` of path behind, starting from `start`; it waits
-    while moving on would bring it closer than `min_gap_m` to the walker.
+    while moving on would bring it closer than `min_gap_m` to the walker. It never drives faster than
+    `max_speed_mps` (after a wait it catches up at that speed, instead of jumping along the path) nor turns faster
+    than `max_turn_radps` (at a sharp corner of the walker's path it comes round over a few tenths of a second, as
+    a robot does, instead of pivoting at up to 5 rad/s).
 
     It stops when the walker stops and turns where the walker turned: a scripted stand-in for a following
     controller (the closed loop replaces it). Its progress along the path is solved once on a 50 Hz grid."""
@@ -100,6 +103,8 @@ class TrailingRobot(Robot):
         distance_m: float = 1.5,
         min_gap_m: float = 1.0,
         duration_s: float = 600.0,
+        max_speed_mps: float = 2.0,
+        max_turn_radps: float = 1.5,
         **kw,
     ):
         super().__init__(ground, **kw)
@@ -109,18 +114,27 @@ class TrailingRobot(Robot):
         self._t = np.arange(0.0, duration_s + 1.0, 0.02)
         where, _, s_walker = walker.state(self._t)
         arc = np.empty(len(self._t))
-        prev = 0.0
+        prev, reach = 0.0, max_speed_mps * 0.02
         for k, (s_w, w) in enumerate(zip(s_walker, where, strict=True)):
-            want = max(prev, s_w + lead - distance_m)
+            want = min(max(prev, s_w + lead - distance_m), prev + reach)
             if want > prev and np.hypot(*(self.track.at_arclength(want)[0] - w)) < min_gap_m:
                 want = prev
             arc[k] = prev = want
         self._arc = arc
+        # the heading: along the path (a chord of +-0.4 m), else towards the walker; then limited in rate
+        d = self.track.at_arclength(arc + 0.4) - self.track.at_arclength(arc - 0.4)
+        still = np.hypot(d[:, 0], d[:, 1]) < 1e-6
+        d[still] = where[still] - self.track.at_arclength(arc[still])
+        want_yaw = np.arctan2(d[:, 1], d[:, 0])
+        yaw = np.empty(len(self._t))
+        yaw[0], step = want_yaw[0], max_turn_radps * 0.02
+        for k in range(1, len(yaw)):
+            turn = (want_yaw[k] - yaw[k - 1] + np.pi) % (2 * np.pi) - np.pi
+            yaw[k] = yaw[k - 1] + min(max(turn, -step), step)
+        self._yaw = yaw  # unwrapped: interpolated as it is
 
     def xy_yaw(self, t: float) -> tuple[float, float, float]:
         s = float(np.interp(t, self._t, self._arc))
         here = self.track.at_arclength(s)[0]
-        d = self.track.at_arclength(s + 0.4)[0] - self.track.at_arclength(s - 0.4)[0]
-        if np.hypot(*d) < 1e-6:
-            d = self.walker.state(t)[0][0] - here
-        return float(here[0]), float(here[1]), float(np.arctan2(d[1], d[0]))
+        yaw = float(np.interp(t, self._t, self._yaw))
+        return float(here[0]), float(here[1]), float((yaw + np.pi) % (2 * np.pi) - np.pi)
