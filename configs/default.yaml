@@ -29,6 +29,7 @@ clustering:
   neighbours: auto  # neighbour search: scan order (ring x azimuth, O(N)) when rings are known, else k-d tree
   dpmeans_lambda_m: 0.45  # dp-means splits clusters wider than one person
   split_min_width_m: 0.7  # only clusters at least this wide are split
+  dpmeans_merge_m: 0.38  # dp-means centres closer than this are one person cut in two (two people's centres stand a body's width apart; 0: never merged)
   min_points: 10  # smaller clusters are dropped
   max_points: 4096  # larger clusters are dropped
   min_height_m: 0.3  # cluster box height range

@@ -72,6 +72,12 @@ class ClusterConfig(Strict):
     )
     dpmeans_lambda_m: float = Field(0.45, gt=0, description="dp-means splits clusters wider than one person")
     split_min_width_m: float = Field(0.7, gt=0, description="only clusters at least this wide are split")
+    dpmeans_merge_m: float = Field(
+        0.38,
+        ge=0,
+        description="dp-means centres closer than this are one person cut in two (two people's centres stand a "
+        "body's width apart; 0: never merged)",
+    )
     min_points: int = Field(10, ge=1, description="smaller clusters are dropped")
     max_points: int = Field(4096, ge=1, description="larger clusters are dropped")
     min_height_m: float = Field(0.3, ge=0, description="cluster box height range")

@@ -147,7 +147,7 @@ def _nearest(pts, centres, m):
 
 
 @njit(cache=True)
-def dp_means(xy, pts, lam, iterations):
+def dp_means(xy, pts, lam, iterations, merge):
     """DP-means on pts (the fitting points), then every point of xy to its nearest centre; see
     lopf.detection.clustering.dp_means."""
     lam2 = lam * lam
@@ -183,6 +183,25 @@ def dp_means(xy, pts, lam, iterations):
             break
         centres[:used] = moved[:used]
         m = used
+    # centres closer than `merge` are one person cut in two: the two closest are made one (their points' mean)
+    while m > 1:
+        assign, _ = _nearest(pts, centres, m)
+        cnt = np.zeros(m, dtype=np.int64)
+        for i in range(len(pts)):
+            cnt[assign[i]] += 1
+        best, ba, bb = np.inf, 0, 0
+        for a in range(m):
+            for b in range(a + 1, m):
+                d = (centres[a, 0] - centres[b, 0]) ** 2 + (centres[a, 1] - centres[b, 1]) ** 2
+                if d < best:
+                    best, ba, bb = d, a, b
+        if best >= merge * merge:
+            break
+        w = max(cnt[ba] + cnt[bb], 1)
+        for a in range(2):
+            centres[ba, a] = (cnt[ba] * centres[ba, a] + cnt[bb] * centres[bb, a]) / w
+            centres[bb, a] = centres[m - 1, a]
+        m -= 1
     # a split must leave substantial parts: centres holding under 15% of the points go to their neighbours
     assign, _ = _nearest(pts, centres, m)
     cnt = np.zeros(m, dtype=np.int64)
@@ -229,7 +248,7 @@ def orient_axes(vec, mean):
 
 
 @njit(cache=True)
-def split_clusters(p, lab, wide, k, lam, whole_body_m, sample, iterations):
+def split_clusters(p, lab, wide, k, lam, whole_body_m, sample, iterations, merge):
     """dp-means on the ground positions of the clusters `wide` (labels of lab, of the points p): each part
     after the first becomes cluster k, k + 1, ... (the new lab, k). Where a cluster is at least whole_body_m
     tall the centres come from its points in the top 45% of its height, at most `sample` of them evenly spread
@@ -271,7 +290,7 @@ def split_clusters(p, lab, wide, k, lam, whole_body_m, sample, iterations):
                 q = nf - 1 if s == sample - 1 else int(s * step)
                 picked[s, 0], picked[s, 1] = fit[q, 0], fit[q, 1]
             fit = picked
-        parts = dp_means(xy, fit, lam, iterations)
+        parts = dp_means(xy, fit, lam, iterations, merge)
         top_part = 0
         for j in range(cnt):
             top_part = max(top_part, parts[j])

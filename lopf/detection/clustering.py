@@ -23,15 +23,24 @@ DP_ITERATIONS, DP_SAMPLE = 6, 128  # dp-means' iterations, and the most points i
 
 
 def dp_means(
-    xy: np.ndarray, lam: float, fit: np.ndarray | None = None, iterations: int = DP_ITERATIONS, sample: int = DP_SAMPLE
+    xy: np.ndarray,
+    lam: float,
+    fit: np.ndarray | None = None,
+    iterations: int = DP_ITERATIONS,
+    sample: int = DP_SAMPLE,
+    merge: float = 0.38,
 ) -> np.ndarray:
     """DP-means (Kulis & Jordan 2012) on ground positions: a point farther than lam from every centre opens a
-    new one. The centres are found on the points `fit` (default all; at most `sample` of them) and centres
-    left with under 15% of those (a stray arm, a bag) are dropped; every point then goes to its nearest."""
+    new one. The centres are found on the points `fit` (default all; at most `sample` of them); centres closer
+    than `merge` are made one (a person cut in two: beside a companion, the farthest points open a centre in each
+    half), and centres left with under 15% of those points (a stray arm, a bag) are dropped; every point then goes
+    to its nearest."""
     pts = xy if fit is None else xy[fit]
     pts = pts if len(pts) <= sample else pts[np.linspace(0, len(pts) - 1, sample).astype(np.int64)]
     xy = np.ascontiguousarray(xy[:, :2], dtype=np.float64)
-    return ck.dp_means(xy, np.ascontiguousarray(pts[:, :2], dtype=np.float64), float(lam), int(iterations))
+    return ck.dp_means(
+        xy, np.ascontiguousarray(pts[:, :2], dtype=np.float64), float(lam), int(iterations), float(merge)
+    )
 
 
 @dataclass
@@ -76,6 +85,7 @@ class Clusterer:
         tolerance_per_m=0.04,
         dpmeans_lambda_m=0.45,
         split_min_width_m=0.7,
+        dpmeans_merge_m=0.38,
         min_points=10,
         max_points=4096,
         min_height_m=0.3,
@@ -86,7 +96,7 @@ class Clusterer:
         neighbours="auto",
     ):
         self.tol, self.tol_per_m = tolerance_m, tolerance_per_m
-        self.lam, self.split_min_width = dpmeans_lambda_m, split_min_width_m
+        self.lam, self.split_min_width, self.merge = dpmeans_lambda_m, split_min_width_m, dpmeans_merge_m
         self.min_points, self.max_points = min_points, max_points
         self.min_height, self.max_height, self.max_width = min_height_m, max_height_m, max_width_m
         self.min_top, self.min_thickness = min_top_m, min_thickness_m
@@ -149,4 +159,6 @@ class Clusterer:
         if len(wide) == 0:
             return lab, k
         p = np.ascontiguousarray(p, dtype=np.float64)
-        return ck.split_clusters(p, lab, wide, k, float(self.lam), self.WHOLE_BODY_M, DP_SAMPLE, DP_ITERATIONS)
+        return ck.split_clusters(
+            p, lab, wide, k, float(self.lam), self.WHOLE_BODY_M, DP_SAMPLE, DP_ITERATIONS, float(self.merge)
+        )
