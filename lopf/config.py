@@ -130,7 +130,9 @@ class OdometryConfig(Strict):
         "robot cannot; without it, accepted jumps add up, each within max_jump_m of the motion so far)",
     )
     max_turn_radps: float = Field(
-        4.0, gt=0, description="kiss_icp: a frame whose pose turned faster than this from the last one is a failed frame"
+        4.0,
+        gt=0,
+        description="kiss_icp: a frame whose pose turned faster than this from the last one is a failed frame",
     )
     background: bool | None = Field(
         None,
