@@ -147,6 +147,16 @@ def _nearest(pts, centres, m):
 
 
 @njit(cache=True)
+def _shares(pts, centres, m):
+    """Per centre of centres[:m]: how many of pts are nearest to it."""
+    assign, _ = _nearest(pts, centres, m)
+    cnt = np.zeros(m, dtype=np.int64)
+    for i in range(len(pts)):
+        cnt[assign[i]] += 1
+    return cnt
+
+
+@njit(cache=True)
 def dp_means(xy, pts, lam, iterations, merge):
     """DP-means on pts (the fitting points), then every point of xy to its nearest centre; see
     lopf.detection.clustering.dp_means."""
@@ -185,10 +195,6 @@ def dp_means(xy, pts, lam, iterations, merge):
         m = used
     # centres closer than `merge` are one person cut in two: the two closest are made one (their points' mean)
     while m > 1:
-        assign, _ = _nearest(pts, centres, m)
-        cnt = np.zeros(m, dtype=np.int64)
-        for i in range(len(pts)):
-            cnt[assign[i]] += 1
         best, ba, bb = np.inf, 0, 0
         for a in range(m):
             for b in range(a + 1, m):
@@ -197,16 +203,14 @@ def dp_means(xy, pts, lam, iterations, merge):
                     best, ba, bb = d, a, b
         if best >= merge * merge:
             break
+        cnt = _shares(pts, centres, m)
         w = max(cnt[ba] + cnt[bb], 1)
         for a in range(2):
             centres[ba, a] = (cnt[ba] * centres[ba, a] + cnt[bb] * centres[bb, a]) / w
             centres[bb, a] = centres[m - 1, a]
         m -= 1
     # a split must leave substantial parts: centres holding under 15% of the points go to their neighbours
-    assign, _ = _nearest(pts, centres, m)
-    cnt = np.zeros(m, dtype=np.int64)
-    for i in range(len(pts)):
-        cnt[assign[i]] += 1
+    cnt = _shares(pts, centres, m)
     big = 0
     for c in range(m):
         if cnt[c] >= 0.15 * len(pts):
