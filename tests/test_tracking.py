@@ -276,6 +276,59 @@ def test_far_away_the_own_track_coming_back_alone_is_taken_without_the_reidentif
     assert alone["tt"] >= 0.9 and alone["tt"] > asking["tt"] + 0.05
 
 
+def _target_run(steps, target_over=None):
+    """Tracker and target manager on world-frame observations, the sensor at the origin and no
+    re-identifier: `steps` is a list of observation lists, one a frame at 10 Hz. Returns the target states."""
+    from lopf.tracking.target import TargetManager
+
+    tr = Tracker(tracking_cfg())
+    tm = TargetManager(load_config(None, {"target": target_over or {}}).target, None)
+    out = []
+    for k, people in enumerate(steps):
+        tracks = tr.step(int(k * 1e8), people, [])
+        out.append(tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4)))
+    return out
+
+
+def test_someone_who_hides_the_lost_target_is_not_taken_for_it():
+    """The target stands 3 m ahead; a passer-by crosses 0.7 m in front of them and hides them for 0.8 s. With no
+    re-identifier to ask, the passer-by, who was seen beside the target, is not taken back for it (by position
+    they are the nearest person to where the target was); the target, seen again, is."""
+    steps = []
+    for k in range(60):
+        y = -2.5 + 0.1 * max(k - 10, 0)  # the passer-by walks +y at 1 m/s from k = 10, in front from k = 32
+        people = [obs(2.3, y)]
+        if abs(y) > 0.4:  # hidden while the passer-by is in the line of sight
+            people.append(obs(3.0, 0.0))
+        steps.append(people)
+    states = _target_run(steps)
+    assert any(s.status == TargetStatus.LOST for s in states), "the target was never lost: nothing was tested"
+    for k, s in enumerate(states[3:], 3):
+        if s.status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED):
+            assert np.linalg.norm(s.position_world_m[:2] - [3.0, 0.0]) < 0.3, f"frame {k}: following the passer-by"
+    assert states[-1].status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
+
+
+def test_someone_merged_with_the_lost_target_waits_for_the_own_track():
+    """A passer-by walks up beside the standing target; for a second the two are one cluster between them, which
+    the passer-by's track takes, and the target's track is lost. With no re-identifier, the passer-by is not
+    taken back for the target while the target's own track may still come back: and it does."""
+    steps = []
+    for k in range(70):
+        y = min(-2.5 + 0.1 * max(k - 10, 0), -0.45)  # the passer-by comes to stand 0.45 m beside the target
+        if k >= 45:
+            y = -0.45 - 0.1 * (k - 45)  # and leaves the way they came
+        if 30 <= k < 42 and y > -0.5:
+            people = [obs(3.0, 0.75 * y, n=600)]  # one cluster for both, most of it the passer-by
+        else:
+            people = [obs(3.0, y), obs(3.0, 0.0)]
+        steps.append(people)
+    states = _target_run(steps)
+    assert any(s.status == TargetStatus.LOST for s in states), "the target was never lost: nothing was tested"
+    assert np.linalg.norm(states[-1].position_world_m[:2] - [3.0, 0.0]) < 0.3, "the target went with the passer-by"
+    assert states[-1].status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
+
+
 def test_reid_without_other_people_and_in_the_background():
     """With only the target's samples and the shipped negatives, the SVM tells the target from another person;
     training runs in a thread and its model is used only from activation_s on."""

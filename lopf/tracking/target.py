@@ -17,8 +17,11 @@ people and taken only on a clear verdict; the target's own track, coming back, i
 re-identifier rejects it (`reid_reject`, `reid_reject_frames` frames running: a track can swap onto someone who
 passed close by); back within `alone_return_s` with no other track near it since the target was lost, it is
 taken without asking (far away, a person's clusters come and go, and the re-identifier, trained close up, does
-not know them). A recapture keeps
-the target's id: `target_id` is the id of the first track followed.
+not know them). A track right beside the target when it was lost may have swapped with it: it is no longer
+surely someone else, unless it stands between the sensor and the target (it hid the target). By position alone
+(no model yet) it is taken only once the own track is gone: the two may have merged into one cluster, and the
+own track come back when they part. A recapture keeps the target's id: `target_id` is the id of the first track
+followed.
 """
 
 from __future__ import annotations
@@ -29,6 +32,22 @@ from filterpy.kalman import KalmanFilter
 from lopf.tracking.reid import Reidentifier
 from lopf.tracking.tracker import TrackRecord
 from lopf.types import TargetState, TargetStatus, Track, TrackState
+
+HIDE_WIDTH_M = 0.4  # a person this close to the line of sight to the target hides it ...
+HIDE_AHEAD_M = 0.3  # ... when at least this much nearer to the sensor
+
+
+def _hides(sensor_xy: np.ndarray, xy: np.ndarray, target_xy: np.ndarray) -> bool:
+    """Whether someone at `xy` stands between the sensor and the target at `target_xy` (world frame): nearer to
+    the sensor along the line of sight, and close to it."""
+    sight = target_xy - sensor_xy
+    dist = float(np.linalg.norm(sight))
+    if dist < 1e-6:
+        return False
+    rel = xy - sensor_xy
+    along = float(rel @ sight) / dist
+    across = abs(float(rel[0] * sight[1] - rel[1] * sight[0])) / dist
+    return 0.0 < along < dist - HIDE_AHEAD_M and across < HIDE_WIDTH_M
 
 
 class Smoother:
@@ -88,6 +107,7 @@ class TargetManager:
         self._scored: dict[int, list] = {}  # while lost: track id -> [scored since, [(stamp, verdict), ...]]
         self._refused = 0  # frames in a row the re-identifier refused the own track coming back
         self._crowded = False  # while lost: another track has come near the own track or the gate's centre
+        self._suspects: set[int] = set()  # while lost: tracks beside the target when it was lost (maybe swapped)
         self.verdicts: list[tuple[int, float]] = []  # this frame's re-identifier verdicts (track id, score)
 
     def step(
@@ -101,7 +121,7 @@ class TargetManager:
             self._select(stamp_ns, by_id, T_world_sensor)
         else:
             self.smoother.predict(dt)
-            self._follow(stamp_ns, by_id)
+            self._follow(stamp_ns, by_id, T_world_sensor[:2, 3])
         if self.reid is not None:
             self.reid.tick(stamp_ns)
         return self._state(T_world_sensor)
@@ -145,7 +165,7 @@ class TargetManager:
         lost_s = (stamp_ns - self.lost_since_ns) * 1e-9
         return min(cfg.gate_m + cfg.gate_growth_mps * lost_s, cfg.max_gate_m)
 
-    def _follow(self, stamp_ns: int, by_id: dict) -> None:
+    def _follow(self, stamp_ns: int, by_id: dict, sensor_xy: np.ndarray) -> None:
         cfg = self.cfg
         mine = by_id.get(self.track_id)
         centre = self.smoother.position
@@ -165,11 +185,14 @@ class TargetManager:
             self._crowded = self._someone_near(by_id, mine, centre)
             if mine is not None and mine[0].state == TrackState.CONFIRMED:
                 self.others.add(self.track_id)  # the track went elsewhere: whoever it follows now is not the target
-            # a track right beside the target when it was lost may have swapped with it: not surely someone else
+            # a track right beside the target when it was lost may have swapped with it: not surely someone else;
+            # one that stands between the sensor and the target hides it, and is not it
+            self._suspects = set()
             for r, t in by_id.values():
                 near = np.linalg.norm(t.position_m[:2] - centre) < cfg.confident_separation_m
-                if r.track_id != self.track_id and near:
+                if r.track_id != self.track_id and near and not _hides(sensor_xy, t.position_m[:2], centre):
                     self.others.discard(r.track_id)
+                    self._suspects.add(r.track_id)
             return
         # lost: the own track may come back by itself, inside the gate (unless it left for someone else)
         radius = self._gate_radius(stamp_ns)
@@ -231,6 +254,10 @@ class TargetManager:
                 self._recapture(stamp_ns, cands[i], by_id)
         elif not whole_scene or self.reid is None:
             inside = (d <= radius) & ~other
+            if mine is not None and self.track_id not in self.others:
+                # by position alone, someone who was beside the target is taken only once the own track, which
+                # may yet come back, is gone (they may have swapped, or the two merged into one cluster)
+                inside &= np.array([r.track_id not in self._suspects for r, _ in cands])
             if inside.any():
                 self._recapture(stamp_ns, cands[int(np.argmin(np.where(inside, d, np.inf)))], by_id)
 
