@@ -67,6 +67,7 @@ tracking:
   gate_chi2: 9.21  # association gate on the squared Mahalanobis distance (99%)
   weak_gate_chi2: 5.99  # ... for weak clusters (95%)
   max_gate_m: 1.5  # and never farther than this
+  cost: mahalanobis  # association cost: the squared Mahalanobis distance, or the negative log-likelihood (that plus ln |S| / |R|: an uncertain track, coasting, pays for its spread and no longer takes from a confident one a detection both could explain)
   own_chi2: 2.0  # a detection this close (squared Mahalanobis) to one confirmed track and no other is that track's alone: another track does not take it, however the rest is assigned (0: off)
   weak_score: 0.1  # clusters above this person probability may keep a confirmed track alive (1: never)
   fragment_ratio: 0.0  # a detection within fragment_m of one a confirmed track took, with fewer than this share of its points, is a piece of that person: it starts no track (0: off, the default: a person half hidden behind another looks the same)

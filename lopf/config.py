@@ -155,6 +155,12 @@ class TrackingConfig(Strict):
     gate_chi2: float = Field(9.21, gt=0, description="association gate on the squared Mahalanobis distance (99%)")
     weak_gate_chi2: float = Field(5.99, gt=0, description="... for weak clusters (95%)")
     max_gate_m: float = Field(1.5, gt=0, description="and never farther than this")
+    cost: Literal["mahalanobis", "likelihood"] = Field(
+        "mahalanobis",
+        description="association cost: the squared Mahalanobis distance, or the negative log-likelihood (that plus "
+        "ln |S| / |R|: an uncertain track, coasting, pays for its spread and no longer takes from a confident one a "
+        "detection both could explain)",
+    )
     own_chi2: float = Field(
         2.0,
         ge=0,

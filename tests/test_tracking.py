@@ -150,6 +150,28 @@ def test_weak_clusters_keep_a_confirmed_track_but_do_not_bring_back_a_lost_one()
     assert out[0].state == TrackState.LOST
 
 
+def test_a_walker_who_stops_dead_keeps_the_track_a_coasting_one_would_take():
+    """A walker stops dead (the simulator's people do) 0.6 m short of where someone stood, hidden since: their
+    lost track, coasting with a wide spread, explains the walker's detection at a smaller Mahalanobis distance
+    than the walker's own track, which overshoots the stop. The negative log-likelihood (tracking.cost:
+    likelihood) makes the wide track pay for its spread, and the walker keeps their track."""
+
+    def run(cost: str) -> dict:
+        tr = Tracker(tracking_cfg(cost=cost))
+        for k in range(40):
+            people = [obs(-2.0 + 0.14 * min(k, 25), 0.0)]  # 1.4 m/s, stopped at x = 1.5 from k = 25
+            if k < 15:
+                people.append(obs(2.1, 0.1))  # then hidden: their track coasts and is lost
+            out = tr.step(int(k * 1e8), people, [])
+        return {t.track_id: t for t in out}
+
+    tracks = run("likelihood")
+    assert tracks[1].state == TrackState.CONFIRMED and abs(tracks[1].position_m[0] - 1.5) < 0.05
+    assert tracks[2].state == TrackState.LOST
+    tracks = run("mahalanobis")  # the coasting track takes the walker, whose own track is lost
+    assert tracks[2].state == TrackState.CONFIRMED and abs(tracks[2].position_m[0] - 1.5) < 0.05
+
+
 def test_a_piece_split_off_a_tracked_person_starts_no_track():
     """A person's cluster splits (an arm: a tenth of the points, 0.3 m aside): the piece starts no track beside
     theirs; another person as close, seen whole, does."""

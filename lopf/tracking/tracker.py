@@ -156,6 +156,9 @@ class Tracker:
         app = np.array(apps) if all(a is not None for a in apps) else None
         app_cost = self.bank.appearance_cost(app) if app is not None else None
         total = cost if app_cost is None else cost + self.cfg.appearance_weight * app_cost
+        if self.cfg.cost == "likelihood":  # the Gaussian's normaliser, against the measurement's own
+            r2 = self.cfg.measurement_noise_m**2
+            total = total + np.log(np.maximum(np.linalg.det(S), 1e-12) / r2**2)[:, None]
         pairs = assign(total, allowed, chi2 / 2)  # a pair beats two misses only within the gate
         if not pairs:
             return {}
