@@ -298,18 +298,39 @@ def test_far_away_the_own_track_coming_back_alone_is_taken_without_the_reidentif
     assert alone["tt"] >= 0.9 and alone["tt"] > asking["tt"] + 0.05
 
 
-def _target_run(steps, target_over=None):
+def _target_run(steps, target_over=None, reid=None):
     """Tracker and target manager on world-frame observations, the sensor at the origin and no
-    re-identifier: `steps` is a list of observation lists, one a frame at 10 Hz. Returns the target states."""
+    re-identifier (or `reid`): `steps` is a list of observation lists, one a frame at 10 Hz. Returns the target
+    states."""
     from lopf.tracking.target import TargetManager
 
     tr = Tracker(tracking_cfg())
-    tm = TargetManager(load_config(None, {"target": target_over or {}}).target, None)
+    tm = TargetManager(load_config(None, {"target": target_over or {}}).target, reid)
     out = []
     for k, people in enumerate(steps):
         tracks = tr.step(int(k * 1e8), people, [])
         out.append(tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4)))
     return out
+
+
+def test_a_target_lost_while_walking_is_looked_for_near_where_it_went():
+    """The target walks off at 1.4 m/s, unseen for 4 s, and is seen again standing 1 m on. The gate's centre
+    carries on at the last velocity for target.coast_s (1 s), then stays: it ran on at 1.4 m/s, 5.6 m, out of
+    reach of the gate (which grows at 0.8 m/s). And while the re-identifier has no model yet, the whole scene
+    cannot be searched with it: the target is taken back by position, within the gate."""
+    steps = []
+    for k in range(120):
+        x = 1.5 + 0.14 * min(k, 20)  # walks +x for 2 s ...
+        steps.append([] if 20 < k < 60 else [obs(min(x + 1.0 * (k >= 60), 5.3), 0.0)])  # ... unseen 4 s, 1 m on
+    reid = Reidentifier(load_config(None, {"reid": {"min_positive": 1000}}).reid)  # never a model
+    try:
+        states = _target_run(steps, reid=reid)
+    finally:
+        reid.close()
+    assert not reid.ready
+    assert states[40].status == TargetStatus.LOST
+    assert states[-1].status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
+    assert np.linalg.norm(states[-1].position_world_m[:2] - [5.3, 0.0]) < 0.2
 
 
 def test_someone_who_hides_the_lost_target_is_not_taken_for_it():
