@@ -19,6 +19,13 @@ def test_dump_then_load_round_trips(tmp_path: Path):
     assert load_config(ROOT / "configs" / "default.yaml") == LopfConfig()
 
 
+def test_the_outdoor_profile_changes_only_the_odometry():
+    cfg = load_config(ROOT / "configs" / "outdoor.yaml")
+    assert (cfg.odometry.mode, cfg.odometry.ground, cfg.odometry.deskew) == ("kiss_icp", "drop", False)
+    default = LopfConfig()
+    assert cfg.model_copy(update={"odometry": default.odometry}) == default
+
+
 def test_override_file_changes_only_what_it_names(tmp_path: Path):
     path = tmp_path / "mine.yaml"
     path.write_text("source:\n  return_mode: last\n")
