@@ -86,7 +86,6 @@ target:
   grab_range_m: 3.0  # auto: the person must be this close ...
   grab_bearing_deg: 45.0  # ... and this far off the sensor's x axis at most
   gate_m: 1.0  # the target's track must stay this close to its smoothed prediction
-  coast_s: 1.0  # while lost, the gate's centre carries on at the target's last velocity this long, then stays (a person does not walk on unseen in a straight line for long; the gate grows slower than they walk)
   gate_growth_mps: 0.8  # while lost, the gate grows this much per second ...
   max_gate_m: 4.0  # ... up to this; then the whole scene is searched
   reacquired_s: 1.0  # the state stays 'reacquired' this long after a recapture

@@ -200,12 +200,6 @@ class TargetConfig(Strict):
     grab_range_m: float = Field(3.0, gt=0, description="auto: the person must be this close ...")
     grab_bearing_deg: float = Field(45.0, gt=0, le=180, description="... and this far off the sensor's x axis at most")
     gate_m: float = Field(1.0, gt=0, description="the target's track must stay this close to its smoothed prediction")
-    coast_s: float = Field(
-        1.0,
-        ge=0,
-        description="while lost, the gate's centre carries on at the target's last velocity this long, then stays "
-        "(a person does not walk on unseen in a straight line for long; the gate grows slower than they walk)",
-    )
     gate_growth_mps: float = Field(0.8, ge=0, description="while lost, the gate grows this much per second ...")
     max_gate_m: float = Field(4.0, gt=0, description="... up to this; then the whole scene is searched")
     reacquired_s: float = Field(1.0, ge=0, description="the state stays 'reacquired' this long after a recapture")

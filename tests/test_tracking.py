@@ -313,24 +313,20 @@ def _target_run(steps, target_over=None, reid=None):
     return out
 
 
-def test_a_target_lost_while_walking_is_looked_for_near_where_it_went():
-    """The target walks off at 1.4 m/s, unseen for 4 s, and is seen again standing 1 m on. The gate's centre
-    carries on at the last velocity for target.coast_s (1 s), then stays: it ran on at 1.4 m/s, 5.6 m, out of
-    reach of the gate (which grows at 0.8 m/s). And while the re-identifier has no model yet, the whole scene
-    cannot be searched with it: the target is taken back by position, within the gate."""
-    steps = []
-    for k in range(120):
-        x = 1.5 + 0.14 * min(k, 20)  # walks +x for 2 s ...
-        steps.append([] if 20 < k < 60 else [obs(min(x + 1.0 * (k >= 60), 5.3), 0.0)])  # ... unseen 4 s, 1 m on
+def test_without_a_model_the_lost_target_is_looked_for_by_position_past_the_gates_largest_size():
+    """The target stands, unseen for 5 s, and is seen again 1 m on. By then the gate has reached its largest size,
+    where the whole scene is searched with the re-identifier; while it has no model yet, the target is taken back
+    by position, within the gate (it was never taken back at all)."""
+    steps = [[] if 20 < k < 70 else [obs(1.5 + 1.0 * (k >= 70), 0.0)] for k in range(110)]
     reid = Reidentifier(load_config(None, {"reid": {"min_positive": 1000}}).reid)  # never a model
     try:
         states = _target_run(steps, reid=reid)
     finally:
         reid.close()
     assert not reid.ready
-    assert states[40].status == TargetStatus.LOST
+    assert states[60].status == TargetStatus.LOST
     assert states[-1].status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
-    assert np.linalg.norm(states[-1].position_world_m[:2] - [5.3, 0.0]) < 0.2
+    assert np.linalg.norm(states[-1].position_world_m[:2] - [2.5, 0.0]) < 0.2
 
 
 def test_someone_who_hides_the_lost_target_is_not_taken_for_it():

@@ -7,8 +7,8 @@ point given in the first sensor frame (`--target-at X,Y`); `id` a track id (`--t
 
 While tracking, the target's track must stay inside the gate: a circle of `gate_m` around the smoothed
 prediction of where the target is. When the track is lost, removed, or leaves the gate, the target is lost;
-the gate's centre carries on at the target's last velocity for `coast_s`, then stays, and the gate grows with
-the time lost (`gate_growth_mps`, up to `max_gate_m`); a confirmed person inside it, the nearest, is taken back
+the gate grows with the time lost (`gate_growth_mps`, up to `max_gate_m`); a confirmed person inside it, the
+nearest, is taken back
 — if the re-identifier (consulted only now) says it is the target, or while the re-identifier has no model yet.
 A newcomer whose verdicts over the last `relaxed_after_s` average a little below the threshold (`reid_relax`) is
 taken when that average stands out from every other candidate's: people who come back show the side they never
@@ -121,8 +121,7 @@ class TargetManager:
         if self.status == TargetStatus.NONE:
             self._select(stamp_ns, by_id, T_world_sensor)
         else:
-            lost_s = 0.0 if self.lost_since_ns is None else (stamp_ns - self.lost_since_ns) * 1e-9
-            self.smoother.predict(min(dt, max(self.cfg.coast_s - (lost_s - dt), 0.0)) if lost_s > 0 else dt)
+            self.smoother.predict(dt)
             self._follow(stamp_ns, by_id, T_world_sensor[:2, 3])
         if self.reid is not None:
             self.reid.tick(stamp_ns)
