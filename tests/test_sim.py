@@ -195,8 +195,12 @@ def test_labels_agree_with_the_points(name: str):
                 continue  # long walls are scanned over the whole sweep, from a moving robot
             box = LabelBox(np.array(o["center"]), np.array(o["size"]), o["yaw"], o["class"])
             inside = box.contains(frame.xyz[mine]).mean()
-            # a thing scanned across two sweep chunks while the robot turns is seen from two poses
-            assert inside >= (0.995 if o["class"] == "person" else 0.95), (name, i, o["class"], inside)
+            # a thing scanned across two sweep chunks while the robot turns is seen from two poses; one at the
+            # sweep's seam is scanned at its start and at its end, 0.1 s apart
+            t = frame.points["t"][mine]
+            seam = np.ptp(t) > 0.09
+            want = 0.995 if o["class"] == "person" else (0.9 if seam else 0.95)
+            assert inside >= want, (name, i, o["class"], inside)
 
 
 def target_points(name: str, frames, seed=2) -> dict[int, int]:
@@ -406,6 +410,17 @@ def test_the_trailing_robot_drives_and_turns_as_a_robot_can(name):
         turn = np.abs((np.diff(pose[:, 2]) + np.pi) % (2 * np.pi) - np.pi) / 0.05
         assert speed.max() < 2.0 * 1.02 and turn.max() < 1.5 * 1.02, (seed, speed.max(), turn.max())
         assert np.percentile(speed, 90) > 0.5  # and it does follow
+
+
+@pytest.mark.parametrize("name", ["room-single", "cluttered-3", "cluttered-4", "standing"])
+def test_a_lapping_target_starts_within_reach_of_the_automatic_selection(name):
+    """The lap's target started at the first vertex past a drawn 1.5-2.3 m of the lap, which could lie 3.2 m
+    from the robot, beyond target.grab_range_m (3 m): demo seed 103's target walked off and was never picked."""
+    for seed in list(range(8)) + [103]:
+        spec = make_scenario(name, seed=seed)
+        target = next(p for p in spec.people if p.id == spec.target_id)
+        d = np.hypot(target.path[0][0] - spec.robot.start[0], target.path[0][1] - spec.robot.start[1])
+        assert 1.0 < d <= 2.8, (seed, d)
 
 
 @pytest.mark.parametrize("name", ["side-by-side", "crowd", "campus-follow", "vibration"])

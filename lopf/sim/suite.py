@@ -97,6 +97,9 @@ def _trailing(lay, rng, seconds, n_others=0, **walk):
     return people, RobotSpec(mode="trail", start=robot, trail_distance_m=gap)
 
 
+START_MAX_M = 2.8  # a lapping target starts at most this far from the robot (target.grab_range_m is 3 m)
+
+
 def _lapping(lay, rng, seconds, center, radii, n_others=0):
     """In a small room the target laps its middle and the robot trails, starting on the lap 1.5-2.3 m behind;
     others walk at random."""
@@ -108,7 +111,10 @@ def _lapping(lay, rng, seconds, center, radii, n_others=0):
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
         k = int(np.searchsorted(arc, rng.uniform(1.5, 2.3)))  # the target starts at vertex k, the robot at 0
         robot, start = pts[0], pts[k]
-        if k >= len(pts) - 2 or not lay.segment_free(robot, start, 0.35):
+        # vertex k lies past the drawn arc, and can lie beyond the automatic selection's reach (3 m): the target
+        # would walk off unpicked
+        far = np.hypot(*(start - robot)) > START_MAX_M
+        if k >= len(pts) - 2 or far or not lay.segment_free(robot, start, 0.35):
             continue
         h = float(np.arctan2(*(start - robot)[::-1]))
         people = [person(rng, 1, path[k:], speeds[k:], pauses[k:])]
