@@ -10,6 +10,7 @@ import numpy as np
 from lopf.sim.meshes import pose
 from lopf.sim.people import Path
 from lopf.sim.world import Ground
+from lopf.tracking.ukf import wrap_angle
 
 
 @dataclass
@@ -129,7 +130,7 @@ class TrailingRobot(Robot):
         yaw = np.empty(len(self._t))
         yaw[0], step = want_yaw[0], max_turn_radps * 0.02
         for k in range(1, len(yaw)):
-            turn = _wrap(want_yaw[k] - yaw[k - 1])
+            turn = wrap_angle(want_yaw[k] - yaw[k - 1])
             yaw[k] = yaw[k - 1] + min(max(turn, -step), step)
         self._yaw = yaw  # unwrapped: interpolated as it is
 
@@ -137,9 +138,4 @@ class TrailingRobot(Robot):
         s = float(np.interp(t, self._t, self._arc))
         here = self.track.at_arclength(s)[0]
         yaw = float(np.interp(t, self._t, self._yaw))
-        return float(here[0]), float(here[1]), float(_wrap(yaw))
-
-
-def _wrap(a):
-    """The angle a in [-pi, pi)."""
-    return (a + np.pi) % (2 * np.pi) - np.pi
+        return float(here[0]), float(here[1]), float(wrap_angle(yaw))

@@ -5,24 +5,23 @@ Selection (`target.select`): `auto` grabs the nearest confirmed person ahead (wi
 `grab_bearing_deg` of the sensor's x axis) as soon as one is there; `position` the confirmed person nearest to a
 point given in the first sensor frame (`--target-at X,Y`); `id` a track id (`--target-id N`).
 
-While tracking, the target's track must stay inside the gate: a circle of `gate_m` around the smoothed
-prediction of where the target is. When the track is lost, removed, or leaves the gate, the target is lost;
-the gate grows with the time lost (`gate_growth_mps`, up to `max_gate_m`); a confirmed person inside it, the
-nearest, is taken back
-— if the re-identifier (consulted only now) says it is the target, or while the re-identifier has no model yet.
-A newcomer whose verdicts over the last `relaxed_after_s` average a little below the threshold (`reid_relax`) is
-taken when that average stands out from every other candidate's: people who come back show the side they never
-showed while followed. Past the gate's largest size, the whole scene is searched with the re-identifier alone
-(with no model yet, the search stays within the gate, by position). Tracks that were seen beside the target
-while it was tracked are other people and taken only on a clear verdict; the target's own track, coming back,
-is taken unless the re-identifier rejects it (`reid_reject`, `reid_reject_frames` frames running: a track can
-swap onto someone who passed close by); back within `alone_return_s` with no other track near it since the
-target was lost, it is taken without asking (far away, a person's clusters come and go, and the re-identifier,
-trained close up, does not know them). A track right beside the target when it was lost may have swapped with
-it: it is no longer surely someone else, unless it stands between the sensor and the target (it hid the target).
-By position alone (no model yet) it is taken only once the own track is gone: the two may have merged into one
-cluster, and the own track come back when they part. A recapture keeps the target's id: `target_id` is the id
-of the first track followed.
+While tracking, the target's track must stay inside the gate: a circle of `gate_m` around the smoothed prediction
+of where the target is. When the track is lost, removed, or leaves the gate, the target is lost; the gate then
+grows with the time lost (`gate_growth_mps`, up to `max_gate_m`); a confirmed person inside it, the nearest, is
+taken back — if the re-identifier (consulted only now) says it is the target, or while the re-identifier has no
+model yet. A newcomer whose verdicts over the last `relaxed_after_s` average a little below the threshold
+(`reid_relax`) is taken when that average stands out from every other candidate's: people who come back show the
+side they never showed while followed. Past the gate's largest size, the whole scene is searched with the
+re-identifier alone (with no model yet, the search stays within the gate, by position). Tracks that were seen
+beside the target while it was tracked are other people and taken only on a clear verdict; the target's own track,
+coming back, is taken unless the re-identifier rejects it (`reid_reject`, `reid_reject_frames` frames running: a
+track can swap onto someone who passed close by); back within `alone_return_s` with no other track near it since
+the target was lost, it is taken without asking (far away, a person's clusters come and go, and the re-identifier,
+trained close up, does not know them). A track right beside the target when it was lost may have swapped with it:
+it is no longer surely someone else, unless it stands between the sensor and the target (it hid the target). By
+position alone (no model yet) it is taken only once the own track is gone: the two may have merged into one
+cluster, and the own track come back when they part. A recapture keeps the target's id: `target_id` is the id of
+the first track followed.
 """
 
 from __future__ import annotations

@@ -71,7 +71,7 @@ class CoordinatedTurn(MotionModel):
         th2 = th + w * dt
         dx = np.where(small, v * np.cos(th) * dt, v / ws * (np.sin(th2) - np.sin(th)))
         dy = np.where(small, v * np.sin(th) * dt, v / ws * (np.cos(th) - np.cos(th2)))
-        return np.stack([px + dx, py + dy, v, _wrap(th2), w], axis=-1)
+        return np.stack([px + dx, py + dy, v, wrap_angle(th2), w], axis=-1)
 
     def Q(self, dt):
         q, qw = self.q**2, self.qw**2
@@ -93,7 +93,8 @@ class CoordinatedTurn(MotionModel):
         return np.stack([x[:, 2] * np.cos(x[:, 3]), x[:, 2] * np.sin(x[:, 3])], 1)
 
 
-def _wrap(a):
+def wrap_angle(a):
+    """The angle a (rad) in [-pi, pi)."""
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
@@ -134,7 +135,7 @@ class BatchUKF:
         d = s - m[:, None]
         a = self.model.angle
         if a is not None:
-            d[..., a] = _wrap(d[..., a])
+            d[..., a] = wrap_angle(d[..., a])
         return d
 
     def predict(
@@ -171,7 +172,7 @@ class BatchUKF:
         x = xm + np.einsum("tij,tj->ti", K, z - zp)
         a = self.model.angle
         if a is not None:
-            x[:, a] = _wrap(x[:, a])
+            x[:, a] = wrap_angle(x[:, a])
         P = Pm - K @ S @ np.swapaxes(K, 1, 2)
         return x, _sym(P)
 
