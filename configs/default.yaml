@@ -61,6 +61,7 @@ tracking:
   accel_noise_mps2: 1.5  # process noise: a person's random acceleration
   turn_noise_radps2: 1.0  # ct: random turn acceleration
   measurement_noise_m: 0.1  # noise of a cluster centroid as a person's position
+  centre_offset_m: 0.0  # a person's position: the cluster's centroid moved this far away from the sensor on the ground (a LiDAR sees the near side of a body only, whose points' centroid lies about 0.08 m nearer than the body's centre; 0: the centroid, as the paper)
   particles: 300  # pf: particles per person
   appearance_sigma: 0.25  # pf: spread of the Hellinger distance of a good fit
   appearance_weight: 1.0  # pf: weight of appearance in the association cost

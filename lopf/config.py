@@ -149,6 +149,14 @@ class TrackingConfig(Strict):
     accel_noise_mps2: float = Field(1.5, gt=0, description="process noise: a person's random acceleration")
     turn_noise_radps2: float = Field(1.0, gt=0, description="ct: random turn acceleration")
     measurement_noise_m: float = Field(0.1, gt=0, description="noise of a cluster centroid as a person's position")
+    centre_offset_m: float = Field(
+        0.0,
+        ge=0,
+        le=0.5,
+        description="a person's position: the cluster's centroid moved this far away from the sensor on the ground (a "
+        "LiDAR sees the near side of a body only, whose points' centroid lies about 0.08 m nearer than the body's "
+        "centre; 0: the centroid, as the paper)",
+    )
     particles: int = Field(300, ge=10, le=100000, description="pf: particles per person")
     appearance_sigma: float = Field(0.25, gt=0, description="pf: spread of the Hellinger distance of a good fit")
     appearance_weight: float = Field(1.0, ge=0, description="pf: weight of appearance in the association cost")

@@ -113,7 +113,7 @@ class Follower:
         if clusters is None or len(clusters) == 0:
             return [], []
         T = self.T_world_sensor
-        c = clusters.centroid @ T[:3, :3].T + T[:3, 3]
+        c = body_centres(clusters.centroid, self.cfg.tracking.centre_offset_m) @ T[:3, :3].T + T[:3, 3]
         person = clusters.is_person
         weak = ~person & (clusters.score > self.cfg.tracking.weak_score)
         pf = self.cfg.tracking.filter == "pf"  # only the particle filter weighs appearance
@@ -123,3 +123,14 @@ class Follower:
                 d = clusters.detection(i)
                 out[which].append(Observation(c[i, :2], float(c[i, 2]), d, appearance_vector(d) if pf else None))
         return out
+
+
+def body_centres(centroid: np.ndarray, offset_m: float) -> np.ndarray:
+    """(K, 3) centres of the bodies whose near sides have these centroids (sensor frame): each moved `offset_m`
+    away from the sensor on the ground plane."""
+    r = np.hypot(centroid[:, 0], centroid[:, 1])
+    out = np.array(centroid, dtype=np.float64)
+    if offset_m > 0 and len(out):
+        scale = (r + offset_m) / np.maximum(r, 1e-6)
+        out[:, :2] *= np.where(r > 1e-6, scale, 1.0)[:, None]
+    return out

@@ -15,7 +15,7 @@ from lopf.errors import ConfigError
 from lopf.eval.tracking import TrackingMetrics
 from lopf.io.labels import LabelBox, LabelFrame, label_frame
 from lopf.odometry import Odometry, read_poses
-from lopf.pipeline import Follower
+from lopf.pipeline import Follower, body_centres
 from lopf.sim.simulator import Simulation
 from lopf.sim.suite import make_scenario
 from lopf.tracking.association import assign, mahalanobis2
@@ -254,6 +254,30 @@ def test_crossing_keeps_the_target():
     m = run_sim("crossing", 11, follower()).summary()
     assert m["tt"] >= 0.95 and m["ids"] == 0 and m["swaps"] == 0
     assert m["MOTA"] > 0.6 and m["IDF1"] > 0.6 and m["target_error_rms_m"] < 0.2
+
+
+def test_a_persons_position_is_the_bodys_centre_behind_the_near_side_the_sensor_sees():
+    """A LiDAR sees a body's near side only: the centroid of its points lies nearer than the body's centre. Moved
+    `tracking.centre_offset_m` away from the sensor, the target's position comes closer to the truth."""
+    c = body_centres(np.array([[2.0, 0.0, 0.3], [0.0, -4.0, 1.0], [0.0, 0.0, 0.5]]), 0.1)
+    assert np.allclose(c, [[2.1, 0.0, 0.3], [0.0, -4.1, 1.0], [0.0, 0.0, 0.5]])
+    bias, rms = {}, {}
+    for offset in (0.0, 0.08):
+        sim, f = Simulation(make_scenario("standing", seed=3)), follower(tracking={"centre_offset_m": offset})
+        metrics, short = TrackingMetrics(), []  # how much nearer than the true centre the target is placed
+        try:
+            for i in range(120):
+                frame, record = sim.frame(i)
+                result, truth = f.step(frame), label_frame(record)
+                metrics.add(result, truth)
+                box = next(b for b in truth.objects if b.target)
+                if result.target.status == TargetStatus.TRACKING:
+                    short.append(np.hypot(*box.center_m[:2]) - np.hypot(*result.target.position_sensor_m[:2]))
+        finally:
+            f.close()
+        assert metrics.summary()["tt"] > 0.9 and len(short) > 80
+        bias[offset], rms[offset] = float(np.mean(short)), metrics.summary()["target_error_rms_m"]
+    assert bias[0.0] > 0.05 and abs(bias[0.08]) < 0.03 and rms[0.08] < rms[0.0], (bias, rms)
 
 
 def test_selection_by_position_and_by_id():
