@@ -123,6 +123,7 @@ following:
   max_reverse_mps: 0.0  # backing away from a target that comes too close (0: never)
   max_turn_radps: 1.2  # turn-rate limit
   max_accel_mps2: 1.0  # acceleration limit
+  max_decel_mps2: 1.0  # braking limit (a base may brake harder than it sets off; its own limit still applies)
   max_turn_accel_radps2: 3.0  # turn acceleration limit
   stale_s: 0.3  # zero command when the newest data is older than this
   corridor_length_m: 0.8  # safety stop: non-ground points this far ahead ...

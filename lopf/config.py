@@ -263,6 +263,9 @@ class FollowingConfig(Strict):
     max_reverse_mps: float = Field(0.0, ge=0, description="backing away from a target that comes too close (0: never)")
     max_turn_radps: float = Field(1.2, ge=0, description="turn-rate limit")
     max_accel_mps2: float = Field(1.0, gt=0, description="acceleration limit")
+    max_decel_mps2: float = Field(
+        1.0, gt=0, description="braking limit (a base may brake harder than it sets off; its own limit still applies)"
+    )
     max_turn_accel_radps2: float = Field(3.0, gt=0, description="turn acceleration limit")
     stale_s: float = Field(0.3, gt=0, description="zero command when the newest data is older than this")
     corridor_length_m: float = Field(0.8, ge=0, description="safety stop: non-ground points this far ahead ...")

@@ -50,6 +50,18 @@ def test_limits_on_speed_turn_rate_and_acceleration():
     assert abs(c.w_radps) <= CFG.max_turn_radps
 
 
+def test_it_brakes_harder_than_it_sets_off():
+    """A target that stops dead ahead: the speed falls by max_decel_mps2, not by the gentler max_accel_mps2."""
+    cfg = load_config(None, {"following": {"max_decel_mps2": 2.0}}).following
+    c = Command(0, 1.0, 0.0, CommandReason.FOLLOWING)
+    speeds = []
+    for k in range(1, 8):
+        c = command(at(1.0, 0.0), c, cfg, k * NS // 10, k * NS // 10)
+        speeds.append(c.v_mps)
+    assert speeds[0] == pytest.approx(1.0 - 2.0 * 0.1) and cfg.max_accel_mps2 * 0.1 < 0.2
+    assert speeds[-1] == 0.0 and min(speeds) == 0.0  # and never backs away (max_reverse_mps 0)
+
+
 @pytest.mark.parametrize(
     "target, now, reason",
     [

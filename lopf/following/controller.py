@@ -1,12 +1,12 @@
 """The following controller: a pure function of the target state, the previous command and the limits.
 
 The target is kept `distance_m` ahead (dead band ±`distance_deadband_m`, while the target stands) at bearing 0
-(dead band ±`bearing_deadband_deg`): forward speed proportional to the distance error plus the target's own
-speed away from the robot, turn rate proportional to the bearing, both limited in size and in change per
-second. No forward motion while the target is more than
-`max_forward_bearing_deg` off ahead (turn to it first). A zero command, at once, when the target is not being
-tracked, when the newest data is older than `stale_s`, and no forward motion while non-ground points that are
-not the target lie in the corridor ahead. Every command carries its reason.
+(dead band ±`bearing_deadband_deg`): forward speed proportional to the distance error plus the target's own speed
+away from the robot, turn rate proportional to the bearing, both limited in size and in change per second (braking
+by `max_decel_mps2`, which may exceed `max_accel_mps2`: a base brakes harder than it sets off). No forward motion
+while the target is more than `max_forward_bearing_deg` off ahead (turn to it first). A zero command, at once, when
+the target is not being tracked, when the newest data is older than `stale_s`, and no forward motion while
+non-ground points that are not the target lie in the corridor ahead. Every command carries its reason.
 
 The robot's base is taken to be the sensor frame projected on the ground (x ahead, y left); a mount that turns
 the sensor is undone by the driver before the controller sees the target.
@@ -102,9 +102,19 @@ def command(
         prev = Command(now_ns - 100_000_000, 0.0, 0.0, CommandReason.HOLDING)
     dt = float(np.clip((now_ns - prev.stamp_ns) * 1e-9, 0.0, 1.0))
     if reason != CommandReason.OBSTACLE:
-        v = float(np.clip(v, prev.v_mps - cfg.max_accel_mps2 * dt, prev.v_mps + cfg.max_accel_mps2 * dt))
+        v = float(np.clip(v, *speed_window(prev.v_mps, cfg.max_accel_mps2 * dt, cfg.max_decel_mps2 * dt)))
     dw = cfg.max_turn_accel_radps2 * dt
     w = float(np.clip(w, prev.w_radps - dw, prev.w_radps + dw))
     if reason == CommandReason.FOLLOWING and abs(v) < 1e-6 and abs(w) < 1e-6:
         reason = CommandReason.HOLDING
     return Command(now_ns, v, w, reason, tid, state)
+
+
+def speed_window(v: float, accel: float, decel: float) -> tuple[float, float]:
+    """The speeds reachable from `v` in one step: away from zero by `accel` at most, towards it (and past it) by
+    `decel` at most."""
+    if v > 0:
+        return v - decel, v + accel
+    if v < 0:
+        return v - accel, v + decel
+    return -accel, accel
