@@ -650,6 +650,18 @@ def test_eval_tables_show_every_seed_when_there_are_several():
     assert "| cluttered-4 | 0.990 | 0.738, 1 swap, 2 id changes, 3 wrong recaptures |" in text
 
 
+def test_eval_gives_a_yaml_config_that_leaves_the_odometry_to_auto_kiss_icp(tmp_path):
+    """The suite removes the simulator's poses, so `auto` would be a fixed sensor: a YAML file of overrides that
+    says nothing of the odometry is evaluated with KISS-ICP, as `ours`; one that names a mode keeps it."""
+    from lopf.eval.suite import resolve
+
+    (tmp_path / "mine.yaml").write_text("tracking:\n  centre_offset_m: 0.08\n")
+    (tmp_path / "fixed.yaml").write_text("odometry: none\n")
+    mine = resolve(str(tmp_path / "mine.yaml"))
+    assert mine.odometry.mode == "kiss_icp" and mine.tracking.centre_offset_m == 0.08
+    assert resolve(str(tmp_path / "fixed.yaml")).odometry.mode == "none"
+
+
 def test_eval_writes_the_comparison_tables(tmp_path):
     proc = run_lopf("eval", "truth-poses", "no-reid", "-s", "standing", "--seeds", "21", "-n", 25, "--out", tmp_path)
     folder = next(tmp_path.iterdir())

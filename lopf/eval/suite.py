@@ -2,7 +2,8 @@
 against its own baselines, as the paper's Tables V, VI and IX: without re-identification, the particle filter
 instead of the UKF, without odometry.
 
-Built-in configurations (or give YAML files of overrides):
+Built-in configurations (or give YAML files of overrides; one that leaves `odometry.mode` at `auto` gets `ours`'
+KISS-ICP, since the suite withholds the simulator's poses that `auto` would take):
 - `ours`: the defaults, with KISS-ICP odometry (no ground-truth poses);
 - `no-reid`: the re-identifier off (the position gate alone recaptures);
 - `pf`: the particle filter instead of the UKF;
@@ -37,7 +38,9 @@ def resolve(name: str, base: Path | None = None) -> LopfConfig:
         return load_config(base, BUILT_IN[name])
     path = Path(name)
     if path.suffix in (".yaml", ".yml"):
-        return load_config(path)
+        cfg = load_config(path)
+        # `auto` takes the source's poses, which run_one removes: it would silently be a fixed sensor
+        return load_config(path, BUILT_IN["ours"]) if cfg.odometry.mode == "auto" else cfg
     from lopf.errors import ConfigError
 
     raise ConfigError(f"{name!r}: not a built-in configuration ({', '.join(BUILT_IN)}) nor a .yaml file")
