@@ -128,9 +128,9 @@ class Follower:
 def body_centres(centroid: np.ndarray, offset_m: float) -> np.ndarray:
     """(K, 3) centres of the bodies whose near sides have these centroids (sensor frame): each moved `offset_m`
     away from the sensor on the ground plane."""
+    if offset_m <= 0 or len(centroid) == 0:
+        return centroid
     r = np.hypot(centroid[:, 0], centroid[:, 1])
     out = np.array(centroid, dtype=np.float64)
-    if offset_m > 0 and len(out):
-        scale = (r + offset_m) / np.maximum(r, 1e-6)
-        out[:, :2] *= np.where(r > 1e-6, scale, 1.0)[:, None]
+    out[:, :2] *= np.where(r > 1e-6, (r + offset_m) / np.maximum(r, 1e-6), 1.0)[:, None]
     return out

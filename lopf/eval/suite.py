@@ -39,8 +39,9 @@ def resolve(name: str, base: Path | None = None) -> LopfConfig:
     path = Path(name)
     if path.suffix in (".yaml", ".yml"):
         cfg = load_config(path)
-        # `auto` takes the source's poses, which run_one removes: it would silently be a fixed sensor
-        return load_config(path, BUILT_IN["ours"]) if cfg.odometry.mode == "auto" else cfg
+        if cfg.odometry.mode == "auto":  # it takes the source's poses, which run_one removes: a fixed sensor
+            cfg = cfg.model_copy(update={"odometry": cfg.odometry.model_copy(update={"mode": "kiss_icp"})})
+        return cfg
     from lopf.errors import ConfigError
 
     raise ConfigError(f"{name!r}: not a built-in configuration ({', '.join(BUILT_IN)}) nor a .yaml file")
