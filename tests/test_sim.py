@@ -196,10 +196,11 @@ def test_labels_agree_with_the_points(name: str):
             box = LabelBox(np.array(o["center"]), np.array(o["size"]), o["yaw"], o["class"])
             inside = box.contains(frame.xyz[mine]).mean()
             # a thing scanned across two sweep chunks while the robot turns is seen from two poses; one at the
-            # sweep's seam is scanned at its start and at its end, 0.1 s apart
+            # sweep's seam is scanned at its start and at its end, 0.1 s apart (cluttered-4 seed 3 frame 17: a box
+            # 4.2 m ahead while the robot drives at 0.9 m/s and turns at 0.3 rad/s, 0.13 m apart, 0.875 inside)
             t = frame.points["t"][mine]
             seam = np.ptp(t) > 0.09
-            want = 0.995 if o["class"] == "person" else (0.9 if seam else 0.95)
+            want = 0.995 if o["class"] == "person" else (0.85 if seam else 0.95)
             assert inside >= want, (name, i, o["class"], inside)
 
 
@@ -398,18 +399,31 @@ def test_scripted_robot_path_and_frozen_sweeps():
 @pytest.mark.parametrize("name", ["room-single", "cluttered-4", "campus-follow", "vibration"])
 def test_the_trailing_robot_drives_and_turns_as_a_robot_can(name):
     """The scripted robot never jumps along the walker's path after a wait (it did, at up to 9 m/s) nor pivots
-    at a sharp corner (up to 5 rad/s): at most 2 m/s and 1.5 rad/s of yaw, over many seeds."""
+    at a sharp corner (up to 5 rad/s): at most 2 m/s and 1.5 rad/s of yaw, over many seeds. It is a unicycle:
+    it never moves sideways or backwards (it did, at up to 2 m/s, while its heading lagged the path's turns),
+    it speeds up at most 1.5 m/s² and brakes at most 3 m/s², and it keeps to the walker's path."""
     from lopf.sim.scenario import build
 
+    dt = 0.05
     for seed in range(6):
         spec = make_scenario(name, seed=seed)
         _, robot = build(spec)
-        t = np.arange(0.0, spec.frames / spec.rate_hz, 0.05)
+        t = np.arange(0.0, spec.frames / spec.rate_hz, dt)
         pose = np.array([robot.xy_yaw(s) for s in t])
-        speed = np.hypot(*np.diff(pose[:, :2], axis=0).T) / 0.05
-        turn = np.abs((np.diff(pose[:, 2]) + np.pi) % (2 * np.pi) - np.pi) / 0.05
+        step = np.diff(pose[:, :2], axis=0)
+        dyaw = (np.diff(pose[:, 2]) + np.pi) % (2 * np.pi) - np.pi
+        mid = pose[:-1, 2] + dyaw / 2  # the heading halfway through each step
+        ahead = (np.cos(mid) * step[:, 0] + np.sin(mid) * step[:, 1]) / dt
+        sideways = (-np.sin(mid) * step[:, 0] + np.cos(mid) * step[:, 1]) / dt
+        speed, turn = np.hypot(*step.T) / dt, np.abs(dyaw) / dt
         assert speed.max() < 2.0 * 1.02 and turn.max() < 1.5 * 1.02, (seed, speed.max(), turn.max())
         assert np.percentile(speed, 90) > 0.5  # and it does follow
+        assert np.abs(sideways).max() < 0.05 and ahead.min() > -0.02, (seed, np.abs(sideways).max(), ahead.min())
+        accel = np.diff(ahead) / dt
+        assert accel.max() < 1.5 * 1.1 and accel.min() > -3.0 * 1.1, (seed, accel.max(), accel.min())
+        track = robot.track.at_arclength(np.arange(0.0, robot.track.length_m, 0.02))
+        off = [np.hypot(*(track - p).T).min() for p in pose[::10, :2]]
+        assert max(off) < 0.6, (seed, max(off))
 
 
 @pytest.mark.parametrize("name", ["room-single", "cluttered-3", "cluttered-4", "standing"])

@@ -450,28 +450,29 @@ def test_odometry_poses_files_and_failures(tmp_path):
 
 
 def test_odometry_refuses_a_motion_the_robot_cannot_make():
-    """A frame that registers 3 frames ahead of its time (the robot, turning, would have moved at over 3 m/s and
-    4 rad/s) is within max_jump_m of the motion so far, so only the bounds on speed and turn rate find it: the
+    """A frame that registers 2 frames ahead of its time (the robot would have moved at 4 m/s) is within
+    max_jump_m of the motion so far, so only the bounds on speed and turn rate find it: the
     frame fails and its pose is extrapolated. Without them accepted jumps add up (they ran the world frame away at
     6 m/s in campus-follow)."""
-    sim = Simulation(make_scenario("cluttered-3", seed=4))
+    sim = Simulation(make_scenario("cluttered-3", seed=6))
     frames = [sim.frame(i)[0] for i in range(19)]
     truth = [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
-    speed = np.linalg.norm(truth[15][:3, 3] - truth[11][:3, 3]) / 0.1
-    assert 3.0 < speed and np.linalg.norm(truth[15][:3, 3] - 2 * truth[11][:3, 3] + truth[10][:3, 3]) < 0.5
+    ahead = 14
+    speed = np.linalg.norm(truth[ahead][:3, 3] - truth[11][:3, 3]) / 0.1
+    assert 3.0 < speed and np.linalg.norm(truth[ahead][:3, 3] - 2 * truth[11][:3, 3] + truth[10][:3, 3]) < 0.5
     poses = {}
     for bound in (None, 1000.0):
         over = {} if bound is None else {"max_speed_mps": bound, "max_turn_radps": bound}
         odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp", **over}}).odometry)
         est = []
         for i, f in enumerate(frames[:14]):
-            points = frames[15].points if i == 12 else f.points
+            points = frames[ahead].points if i == 12 else f.points
             est.append(odo.pose(Frame(points=points, stamp_ns=f.stamp_ns, index=f.index)))
         poses[bound] = (est, odo.failures)
     (est, failures), (free, free_failures) = poses[None], poses[1000.0]
     assert failures == 1 and free_failures == 0
     assert np.linalg.norm(est[12][:2, 3] - truth[12][:2, 3]) < 0.15  # extrapolated
-    assert np.linalg.norm(free[12][:2, 3] - truth[15][:2, 3]) < 0.15  # without the bound: the jump taken
+    assert np.linalg.norm(free[12][:2, 3] - truth[ahead][:2, 3]) < 0.15  # without the bound: the jump taken
 
 
 def test_odometry_in_its_own_process_predicts_and_survives_its_death():

@@ -87,14 +87,17 @@ class PathRobot(Robot):
 
 
 class TrailingRobot(Robot):
-    """Trails a walker along the walker's own path, `distance_m` of path behind, starting from `start`; it waits
-    while moving on would bring it closer than `min_gap_m` to the walker. It never drives faster than
-    `max_speed_mps` (after a wait it catches up at that speed, instead of jumping along the path) nor turns faster
-    than `max_turn_radps` (at a sharp corner of the walker's path it comes round over a few tenths of a second, as
-    a robot does, instead of pivoting at up to 5 rad/s).
+    """Trails a walker along the walker's own path, `distance_m` of path behind, starting from `start`: a
+    scripted stand-in for a following controller (the closed loop replaces it).
 
-    It stops when the walker stops and turns where the walker turned: a scripted stand-in for a following
-    controller (the closed loop replaces it). Its progress along the path is solved once on a 50 Hz grid."""
+    A reference point moves along the path: it waits while moving on would bring it closer than `min_gap_m` to
+    the walker, and never moves faster than `max_speed_mps` (after a wait it catches up at that speed). The robot
+    is a unicycle that tracks this reference (Kanayama's tracking law: forward speed and turn rate from the
+    error in the robot's own frame), within `max_speed_mps`, `max_turn_radps`, `max_accel_mps2` and
+    `max_decel_mps2`: it never moves sideways, cuts a sharp corner of the walker's path on an arc, and turns
+    on the spot towards the walker while it waits. Its motion is solved once on a 50 Hz grid."""
+
+    DT = 0.02
 
     def __init__(
         self,
@@ -106,36 +109,62 @@ class TrailingRobot(Robot):
         duration_s: float = 600.0,
         max_speed_mps: float = 2.0,
         max_turn_radps: float = 1.5,
+        max_accel_mps2: float = 1.5,
+        max_decel_mps2: float = 3.0,
         **kw,
     ):
         super().__init__(ground, **kw)
         self.walker, self.distance = walker, distance_m
         self.track = Path(np.vstack([start, walker.points]), speeds=1.0, pauses=0.0)
         lead = float(np.linalg.norm(np.asarray(start) - walker.points[0]))
-        self._t = np.arange(0.0, duration_s + 1.0, 0.02)
+        dt = self.DT
+        self._t = np.arange(0.0, duration_s + 1.0, dt)
         where, _, s_walker = walker.state(self._t)
         arc = np.empty(len(self._t))
-        prev, reach = 0.0, max_speed_mps * 0.02
+        prev, reach = 0.0, max_speed_mps * dt
         for k, (s_w, w) in enumerate(zip(s_walker, where, strict=True)):
             want = min(max(prev, s_w + lead - distance_m), prev + reach)
             if want > prev and np.hypot(*(self.track.at_arclength(want)[0] - w)) < min_gap_m:
                 want = prev
             arc[k] = prev = want
-        self._arc = arc
-        # the heading: along the path (a chord of +-0.4 m), else towards the walker; then limited in rate
+        # the reference: its point, speed and heading (along the path, a chord of +-0.4 m; towards the walker
+        # while it waits)
+        ref = self.track.at_arclength(arc)
         d = self.track.at_arclength(arc + 0.4) - self.track.at_arclength(arc - 0.4)
+        v_ref = np.diff(arc, prepend=arc[0]) / dt
+        waiting = v_ref < 1e-3
+        d[waiting] = where[waiting] - ref[waiting]
         still = np.hypot(d[:, 0], d[:, 1]) < 1e-6
-        d[still] = where[still] - self.track.at_arclength(arc[still])
-        want_yaw = np.arctan2(d[:, 1], d[:, 0])
-        yaw = np.empty(len(self._t))
-        yaw[0], step = want_yaw[0], max_turn_radps * 0.02
-        for k in range(1, len(yaw)):
-            turn = wrap_angle(want_yaw[k] - yaw[k - 1])
-            yaw[k] = yaw[k - 1] + min(max(turn, -step), step)
-        self._yaw = yaw  # unwrapped: interpolated as it is
+        d[still] = np.array([1.0, 0.0])
+        yaw_ref = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+        w_ref = np.clip(np.diff(yaw_ref, prepend=yaw_ref[0]) / dt, -max_turn_radps, max_turn_radps)
+        self._xy, self._yaw = self._pursue(
+            ref, yaw_ref, v_ref, w_ref, max_speed_mps, max_turn_radps, max_accel_mps2, max_decel_mps2
+        )
+
+    def _pursue(self, ref, yaw_ref, v_ref, w_ref, v_max, w_max, accel, decel, kx=2.0, ky=4.0, kth=3.0):
+        """Unicycle poses (xy (T, 2), unwrapped yaw (T,)) tracking the reference on the grid."""
+        dt = self.DT
+        n = len(ref)
+        xy, yaw = np.empty((n, 2)), np.empty(n)
+        x, y, th, v = float(ref[0, 0]), float(ref[0, 1]), float(yaw_ref[0]), 0.0
+        for k in range(n):
+            xy[k], yaw[k] = (x, y), th
+            c, s = np.cos(th), np.sin(th)
+            dx, dy = ref[k, 0] - x, ref[k, 1] - y
+            ex, ey = c * dx + s * dy, -s * dx + c * dy
+            eth = float(np.angle(np.exp(1j * (yaw_ref[k] - th))))
+            want_v = v_ref[k] * np.cos(eth) + kx * ex
+            want_v *= max(np.cos(eth), 0.0)  # far off the heading: turn first
+            want_v = min(max(want_v, 0.0), v_max)
+            v = min(max(want_v, v - decel * dt), v + accel * dt)
+            w = w_ref[k] + v_ref[k] * ky * ey + kth * np.sin(eth)
+            w = min(max(w, -w_max), w_max)
+            x, y, th = x + v * np.cos(th) * dt, y + v * np.sin(th) * dt, th + w * dt
+        return xy, yaw
 
     def xy_yaw(self, t: float) -> tuple[float, float, float]:
-        s = float(np.interp(t, self._t, self._arc))
-        here = self.track.at_arclength(s)[0]
+        x = float(np.interp(t, self._t, self._xy[:, 0]))
+        y = float(np.interp(t, self._t, self._xy[:, 1]))
         yaw = float(np.interp(t, self._t, self._yaw))
-        return float(here[0]), float(here[1]), float(wrap_angle(yaw))
+        return x, y, float(wrap_angle(yaw))
