@@ -3,7 +3,7 @@
 within 15 m, by range, standing against walking people, the close partial views a follower sees (1-2 m), and
 pairs side by side. Prints markdown (or --json).
 
-    python scripts/eval_detection.py [--seeds 100 101] [--frames 60] [--every 5] [--json]
+    python scripts/eval_detection.py [--seeds 100 101] [--frames 60] [--every 5] [--checkpoint FILE] [--json]
 """
 
 from __future__ import annotations
@@ -44,8 +44,8 @@ def person_found(xyz, clusters, box) -> bool:
     return bool(np.any(clusters.is_person & (hits * 2 > counts)))
 
 
-def evaluate(seeds, frames: int, every: int, log=print) -> dict:
-    detector = Detector.from_config(LopfConfig())
+def evaluate(seeds, frames: int, every: int, log=print, checkpoint: str = "") -> dict:
+    detector = Detector.from_config(LopfConfig(classifier={"checkpoint": checkpoint}))
     within, overall = DetectionMetrics(max_range_m=15.0), DetectionMetrics()
     split = Found()
     per_scenario = {}
@@ -90,9 +90,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="*", default=[100, 101])
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--every", type=int, default=5)
+    ap.add_argument("--checkpoint", default="", help="a detector checkpoint (default: the one shipped with lopf)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    r = evaluate(args.seeds, args.frames, args.every, log=(lambda *_: None) if args.json else print)
+    log = (lambda *_: None) if args.json else print
+    r = evaluate(args.seeds, args.frames, args.every, log=log, checkpoint=args.checkpoint)
     if args.json:
         print(json.dumps(r, indent=2))
         return

@@ -3,7 +3,7 @@
 recorded and thinned to a VLP-16's 16 beams; and, for the unlabelled real VLP-16 captures, how many people it
 reports per frame. Prints markdown (or --json).
 
-    python scripts/eval_real.py [--data ../shared/data] [--json]
+    python scripts/eval_real.py [--data ../shared/data] [--checkpoint FILE] [--json]
 """
 
 from __future__ import annotations
@@ -64,12 +64,13 @@ def unlabelled(detector: Detector, data: Path) -> list[dict]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", type=Path, default=ROOT)
+    ap.add_argument("--checkpoint", default="", help="a detector checkpoint (default: the one shipped with lopf)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     import logging
 
     logging.disable(logging.WARNING)
-    detector = Detector.from_config(LopfConfig())
+    detector = Detector.from_config(LopfConfig(classifier={"checkpoint": args.checkpoint}))
     rows = []
     for name, source, labels in labelled_sets(args.data):
         for thin in (False, True):
