@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,9 @@ from lopf.detection.detector import Detector
 from lopf.eval.detection import DetectionMetrics
 from lopf.io import open_source
 from lopf.io.labels import read_labels
-from training.dataset import decimate_to_vlp16
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # training/ lies beside lopf/ in the repository
+from training.dataset import decimate_to_vlp16  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[2] / "shared" / "data"
 

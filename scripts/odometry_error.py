@@ -3,6 +3,7 @@ scenario, registering all points, only those the detector does not call ground, 
 of the ground. Prints markdown (or --json).
 
     python scripts/odometry_error.py [--scenarios campus-follow,cluttered-3,vibration] [--seeds 2000] [--frames 150]
+        [--no-deskew]
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ VARIANTS = {
 }
 
 
-def errors(scenario: str, seed: int, frames: int) -> dict:
+def errors(scenario: str, seed: int, frames: int, deskew: bool = True) -> dict:
     sim = Simulation(make_scenario(scenario, seed=seed, frames=frames))
     frames_ = [sim.frame(i)[0] for i in range(min(frames, sim.spec.frames))]
     detector = Detector.from_config(LopfConfig(), front_end_only=True)
@@ -33,7 +34,7 @@ def errors(scenario: str, seed: int, frames: int) -> dict:
     start = np.linalg.inv(frames_[0].T_world_sensor)
     out = {}
     for name, keep in VARIANTS.items():
-        odometry = Odometry(LopfConfig().odometry.model_copy(update={"mode": "kiss_icp"}))
+        odometry = Odometry(LopfConfig().odometry.model_copy(update={"mode": "kiss_icp", "deskew": deskew}))
         err = []
         for frame, g in zip(frames_, ground, strict=True):
             truth, points = frame.T_world_sensor, frame.points
@@ -55,12 +56,13 @@ def main() -> None:
     ap.add_argument("--scenarios", default="campus-follow,cluttered-3,vibration")
     ap.add_argument("--seeds", default="2000")
     ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--no-deskew", action="store_true", help="register without KISS-ICP's deskewing")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rows = []
     for scenario in args.scenarios.split(","):
         for seed in (int(s) for s in args.seeds.split(",")):
-            rows.append({"scenario": scenario, "seed": seed, **errors(scenario, seed, args.frames)})
+            rows.append({"scenario": scenario, "seed": seed, **errors(scenario, seed, args.frames, not args.no_deskew)})
     if args.json:
         print(json.dumps(rows, indent=2))
         return
