@@ -235,20 +235,25 @@ class BackgroundRegistration:
             )
         self._busy = False
 
-    def _collect(self) -> None:
+    def _collect(self, stamp_ns: int | None = None) -> None:
+        """Take in the poses the child has registered (restart it, from the pose at `stamp_ns`, if it died)."""
         try:
             while self._conn.poll():
-                stamp_ns, pose, failures = self._conn.recv()
+                stamp, pose, failures = self._conn.recv()
                 self._busy = False
                 self._child_failures = failures
-                self.registered = [*self.registered[-1:], (stamp_ns, pose)]
+                self.registered = [*self.registered[-1:], (stamp, pose)]
         except (EOFError, OSError):
-            self._restart()
+            self._restart(stamp_ns)
 
-    def _restart(self) -> None:
+    def _restart(self, stamp_ns: int | None = None) -> None:
+        """A new child that starts from the pose predicted at `stamp_ns` (default the last frame's): its first
+        frame registers against an empty map, so it keeps the pose it starts from (starting from the last
+        registered pose instead set the world frame back by the motion since then)."""
         self.restarts += 1
         log.warning("the odometry process ended; restarting it from the last pose")
-        last = self.registered[-1][1] if self.registered else None
+        at = stamp_ns if stamp_ns is not None else self._last_ns
+        last = (self.predict(at) if at is not None else self.registered[-1][1]) if self.registered else None
         self.close()
         try:
             self._start(last)
@@ -287,9 +292,9 @@ class BackgroundRegistration:
 
     def pose(self, frame: Frame, keep: np.ndarray | None = None) -> np.ndarray:
         if self.inline is None:
-            self._collect()
+            self._collect(frame.stamp_ns)
         if self.inline is None and not self._proc.is_alive() and not self._conn.poll():
-            self._restart()
+            self._restart(frame.stamp_ns)
         if self.inline is not None:
             return self.inline.pose(frame, keep)
         if self._last_ns is None or frame.stamp_ns > self._last_ns:

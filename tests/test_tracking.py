@@ -494,6 +494,9 @@ def test_odometry_in_its_own_process_predicts_and_survives_its_death():
         assert reg.restarts == 1 and odo.failures >= 1 and reg._proc.is_alive()
         assert reg.skipped == 0  # each frame was registered before the next came
         assert max(err) < 0.4 and np.median(err) < 0.2, np.round(err, 2)
+        # restarted from the pose predicted at the frame it was handed, not from the last registered one (that set
+        # the world frame back by the motion since, 0.2 m here for the rest of the run)
+        assert np.median(err[13:]) < 0.13, np.round(err, 2)
         # a process that cannot be started again: registration goes on in the frame loop
         reg._proc.kill()
         reg._proc.join()
