@@ -251,9 +251,9 @@ class BackgroundRegistration:
         frame registers against an empty map, so it keeps the pose it starts from (starting from the last
         registered pose instead set the world frame back by the motion since then)."""
         self.restarts += 1
-        log.warning("the odometry process ended; restarting it from the last pose")
-        at = stamp_ns if stamp_ns is not None else self._last_ns
-        last = (self.predict(at) if at is not None else self.registered[-1][1]) if self.registered else None
+        log.warning("the odometry process ended; restarting it from the pose predicted now")
+        at = self._last_ns if stamp_ns is None else stamp_ns  # set whenever a pose was registered
+        last = self.predict(at) if self.registered else None
         self.close()
         try:
             self._start(last)

@@ -153,7 +153,7 @@ class TrailingRobot(Robot):
             c, s = np.cos(th), np.sin(th)
             dx, dy = ref[k, 0] - x, ref[k, 1] - y
             ex, ey = c * dx + s * dy, -s * dx + c * dy
-            eth = float(np.angle(np.exp(1j * (yaw_ref[k] - th))))
+            eth = float(wrap_angle(yaw_ref[k] - th))
             want_v = v_ref[k] * np.cos(eth) + kx * ex
             want_v *= max(np.cos(eth), 0.0)  # far off the heading: turn first
             want_v = min(max(want_v, 0.0), v_max)
