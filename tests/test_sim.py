@@ -401,7 +401,9 @@ def test_the_trailing_robot_drives_and_turns_as_a_robot_can(name):
     """The scripted robot never jumps along the walker's path after a wait (it did, at up to 9 m/s) nor pivots
     at a sharp corner (up to 5 rad/s): at most 2 m/s and 1.5 rad/s of yaw, over many seeds. It is a unicycle:
     it never moves sideways or backwards (it did, at up to 2 m/s, while its heading lagged the path's turns),
-    it speeds up at most 1.5 m/s² and brakes at most 3 m/s², and it keeps to the walker's path."""
+    it speeds up at most 1.5 m/s² and brakes at most 3 m/s², and it keeps to the walker's path. Its turn rate
+    changes by at most 3 rad/s² (it went from -1.5 to 1.5 rad/s in one 20 ms step while it waited beside a
+    turning walker, which no robot does and which threw KISS-ICP's constant-velocity guess off by 17°)."""
     from lopf.sim.scenario import build
 
     dt = 0.05
@@ -421,6 +423,8 @@ def test_the_trailing_robot_drives_and_turns_as_a_robot_can(name):
         assert np.abs(sideways).max() < 0.05 and ahead.min() > -0.02, (seed, np.abs(sideways).max(), ahead.min())
         accel = np.diff(ahead) / dt
         assert accel.max() < 1.5 * 1.1 and accel.min() > -3.0 * 1.1, (seed, accel.max(), accel.min())
+        turn_accel = np.abs(np.diff(dyaw)) / dt**2
+        assert turn_accel.max() < 3.0 * 1.1, (seed, turn_accel.max())
         track = robot.track.at_arclength(np.arange(0.0, robot.track.length_m, 0.02))
         off = [np.hypot(*(track - p).T).min() for p in pose[::10, :2]]
         assert max(off) < 0.6, (seed, max(off))

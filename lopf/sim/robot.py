@@ -94,8 +94,9 @@ class TrailingRobot(Robot):
     the walker, and never moves faster than `max_speed_mps` (after a wait it catches up at that speed). The robot
     is a unicycle that tracks this reference (Kanayama's tracking law: forward speed and turn rate from the
     error in the robot's own frame), within `max_speed_mps`, `max_turn_radps`, `max_accel_mps2` and
-    `max_decel_mps2`: it never moves sideways, cuts a sharp corner of the walker's path on an arc, and turns
-    on the spot towards the walker while it waits. Its motion is solved once on a 50 Hz grid."""
+    `max_decel_mps2`, changing its turn rate by at most `max_turn_accel_radps2`: it never moves sideways, cuts
+    a sharp corner of the walker's path on an arc, and turns on the spot towards the walker while it waits. Its
+    motion is solved once on a 50 Hz grid."""
 
     DT = 0.02
 
@@ -111,6 +112,7 @@ class TrailingRobot(Robot):
         max_turn_radps: float = 1.5,
         max_accel_mps2: float = 1.5,
         max_decel_mps2: float = 3.0,
+        max_turn_accel_radps2: float = 3.0,
         **kw,
     ):
         super().__init__(ground, **kw)
@@ -139,15 +141,23 @@ class TrailingRobot(Robot):
         yaw_ref = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
         w_ref = np.clip(np.diff(yaw_ref, prepend=yaw_ref[0]) / dt, -max_turn_radps, max_turn_radps)
         self._xy, self._yaw = self._pursue(
-            ref, yaw_ref, v_ref, w_ref, max_speed_mps, max_turn_radps, max_accel_mps2, max_decel_mps2
+            ref,
+            yaw_ref,
+            v_ref,
+            w_ref,
+            max_speed_mps,
+            max_turn_radps,
+            max_accel_mps2,
+            max_decel_mps2,
+            max_turn_accel_radps2,
         )
 
-    def _pursue(self, ref, yaw_ref, v_ref, w_ref, v_max, w_max, accel, decel, kx=2.0, ky=4.0, kth=3.0):
+    def _pursue(self, ref, yaw_ref, v_ref, w_ref, v_max, w_max, accel, decel, alpha, kx=2.0, ky=4.0, kth=3.0):
         """Unicycle poses (xy (T, 2), unwrapped yaw (T,)) tracking the reference on the grid."""
         dt = self.DT
         n = len(ref)
         xy, yaw = np.empty((n, 2)), np.empty(n)
-        x, y, th, v = float(ref[0, 0]), float(ref[0, 1]), float(yaw_ref[0]), 0.0
+        x, y, th, v, w = float(ref[0, 0]), float(ref[0, 1]), float(yaw_ref[0]), 0.0, 0.0
         for k in range(n):
             xy[k], yaw[k] = (x, y), th
             c, s = np.cos(th), np.sin(th)
@@ -158,8 +168,9 @@ class TrailingRobot(Robot):
             want_v *= max(np.cos(eth), 0.0)  # far off the heading: turn first
             want_v = min(max(want_v, 0.0), v_max)
             v = min(max(want_v, v - decel * dt), v + accel * dt)
-            w = w_ref[k] + v_ref[k] * ky * ey + kth * np.sin(eth)
-            w = min(max(w, -w_max), w_max)
+            want_w = w_ref[k] + v_ref[k] * ky * ey + kth * np.sin(eth)
+            want_w = min(max(want_w, -w_max), w_max)
+            w = min(max(want_w, w - alpha * dt), w + alpha * dt)
             x, y, th = x + v * np.cos(th) * dt, y + v * np.sin(th) * dt, th + w * dt
         return xy, yaw
 
