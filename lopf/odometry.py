@@ -125,13 +125,21 @@ def registration_input(
     return xyz, stamps
 
 
+class _TooFewPoints(ValueError):
+    """A frame with too few points to register (the sensor blinded, or a cut frame)."""
+
+
 class Registration:
     """KISS-ICP on every frame, in this process. A failed frame (an exception, too few points, a jump) gets the
-    pose extrapolated from the last motion, and registration restarts from there."""
+    pose extrapolated from the last motion, halved on every further failed frame in a row (a sensor blinded for
+    seconds, by someone standing against it, does not spin the world frame on at the last turn rate). After a
+    wrong registration, registration restarts from there on an empty map; a frame with too few points keeps the
+    map (nothing wrong went into it), so the next frame with points is registered against it."""
 
     def __init__(self, cfg, start: np.ndarray | None = None):
         self.cfg = cfg
         self.failures = 0
+        self.failed_run = 0  # failed frames in a row
         self.last = np.eye(4) if start is None else _rigid(start)
         self.delta = np.eye(4)
         self.last_ns: int | None = None
@@ -162,7 +170,7 @@ class Registration:
         guess = _rigid(self.last @ self.delta)
         try:
             if len(xyz) < self.cfg.min_points:
-                raise ValueError(f"{len(xyz)} points")
+                raise _TooFewPoints(f"{len(xyz)} points")
             self._icp.register_frame(xyz, stamps)
             pose = np.asarray(self._icp.last_pose, dtype=np.float64)
             step = np.linalg.norm((np.linalg.inv(guess) @ pose)[:3, 3])
@@ -177,9 +185,16 @@ class Registration:
             self.failures += 1
             if self.failures == 1:
                 log.warning("frame %d: odometry failed (%s); extrapolating the last motion", index, err)
-            pose = guess
-            self._icp = self._restart(pose)
-        self.delta = _rigid(np.linalg.inv(self.last) @ pose)
+            pose = guess if self.failed_run == 0 else _rigid(self.last @ scaled_motion(self.delta, 0.5))
+            self.failed_run += 1
+            self.delta = _rigid(np.linalg.inv(self.last) @ pose)
+            if isinstance(err, _TooFewPoints):
+                self._icp.last_pose, self._icp.last_delta = pose, self.delta  # the map holds none of this frame
+            else:
+                self._icp = self._restart(pose)
+        else:
+            self.failed_run = 0
+            self.delta = _rigid(np.linalg.inv(self.last) @ pose)
         self.last = pose
         return pose
 

@@ -14,7 +14,7 @@ from lopf.detection.detector import Detector
 from lopf.errors import ConfigError
 from lopf.eval.tracking import TrackingMetrics
 from lopf.io.labels import LabelBox, LabelFrame, label_frame
-from lopf.odometry import Odometry, read_poses
+from lopf.odometry import Odometry, _angle, read_poses
 from lopf.pipeline import Follower, body_centres
 from lopf.sim.simulator import Simulation
 from lopf.sim.suite import make_scenario
@@ -473,6 +473,41 @@ def test_odometry_refuses_a_motion_the_robot_cannot_make():
     assert failures == 1 and free_failures == 0
     assert np.linalg.norm(est[12][:2, 3] - truth[12][:2, 3]) < 0.15  # extrapolated
     assert np.linalg.norm(free[12][:2, 3] - truth[ahead][:2, 3]) < 0.15  # without the bound: the jump taken
+
+
+def test_odometry_holds_still_through_a_blinded_sensor_and_keeps_its_map():
+    """Someone standing against the sensor blinds it for seconds (no point beyond its minimum range: demo seed 2
+    for 2.3 s, while the robot, its target lost, stood still). The last motion was extrapolated on every blind
+    frame, so the world frame turned on at the last turn rate (57° in 2 s), and registration restarted on an
+    empty map from there, keeping the error. Now the extrapolated motion halves on every failed frame in a row,
+    and a frame with too few points keeps the map, so the first frame with points is registered against it."""
+    sim = Simulation(make_scenario("cluttered-3", seed=6))
+    frames = [sim.frame(i)[0] for i in range(16)]
+    truth = [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
+    odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp"}}).odometry)
+    period, blind = frames[1].stamp_ns - frames[0].stamp_ns, 20
+
+    def pose(points, stamp_ns, index):
+        return odo.pose(Frame(points=points, stamp_ns=stamp_ns, index=index))
+
+    before = [pose(f.points, f.stamp_ns, f.index) for f in frames[:10]]
+    last = np.linalg.inv(before[-2]) @ before[-1]  # the last registered motion
+    step, turn = np.linalg.norm(last[:2, 3]), np.degrees(_angle(last[:3, :3]))
+    assert np.linalg.norm(truth[9][:2, 3] - truth[8][:2, 3]) > 0.05  # the robot was moving
+    # blind for 2 s, while the robot stands (the world holds still with it: the frames after are those it would
+    # have seen next)
+    during = [pose(frames[9].points[:0], frames[9].stamp_ns + (k + 1) * period, 10 + k) for k in range(blind)]
+    assert odo.failures == blind
+    moved = np.linalg.norm(during[-1][:2, 3] - before[-1][:2, 3])
+    turned = np.degrees(_angle(np.linalg.inv(before[-1])[:3, :3] @ during[-1][:3, :3]))
+    assert moved < 2.2 * step, (moved, step)  # 1 + 1/2 + 1/4 + ... of the last step, not 20 of them
+    assert turned < 2.2 * turn + 0.1, (turned, turn)
+    after = [pose(f.points, f.stamp_ns + blind * period, f.index + blind) for f in frames[10:]]
+    assert odo.failures == blind  # registered again, against the map kept
+    odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp"}}).odometry)  # never blinded
+    plain = [pose(f.points, f.stamp_ns, f.index) for f in frames][10:]
+    off = [np.linalg.norm(p[:2, 3] - q[:2, 3]) for p, q in zip(after, plain, strict=True)]
+    assert max(off) < 0.25 and off[-1] < 0.05, np.round(off, 3)  # it set off again: a transient, and caught up
 
 
 def test_odometry_in_its_own_process_predicts_and_survives_its_death():
