@@ -478,7 +478,7 @@ def test_odometry_refuses_a_motion_the_robot_cannot_make():
 def test_odometry_holds_still_through_a_blinded_sensor_and_keeps_its_map():
     """Someone standing against the sensor blinds it for seconds (no point beyond its minimum range: demo seed 2
     for 2.3 s, while the robot, its target lost, stood still). The last motion was extrapolated on every blind
-    frame, so the world frame turned on at the last turn rate (57° in 2 s), and registration restarted on an
+    frame, so the world frame turned on at the last turn rate (57° in 1.7 s), and registration restarted on an
     empty map from there, keeping the error. Now the extrapolated motion halves on every failed frame in a row,
     and a frame with too few points keeps the map, so the first frame with points is registered against it."""
     sim = Simulation(make_scenario("cluttered-3", seed=6))
