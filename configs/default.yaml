@@ -46,14 +46,15 @@ odometry:
   mode: auto  # sensor poses: auto (the source's when it has them, else fixed) | none (fixed) | truth | kiss_icp | poses (a file)
   poses_file: ''  # mode poses: a TUM (stamp x y z qx qy qz qw) or KITTI (3x4) poses file
   voxel_size_m: 0.5  # kiss_icp: voxel size of its map
+  max_points_per_voxel: 20  # kiss_icp: points its map keeps in a voxel (fewer: a registration costs less; configs/outdoor.yaml keeps 5)
   min_range_m: 0.8  # kiss_icp: closer points are not registered (the robot)
   max_range_m: 60.0  # kiss_icp: farther points are not registered
   deskew: true  # kiss_icp: undo the motion within a sweep (needs per-point times)
   ground: keep  # kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open uneven ground, they pull the estimate sideways)
   min_points: 300  # kiss_icp: a frame with fewer points is a failed frame
-  max_jump_m: 0.5  # kiss_icp: a frame whose pose is this far from the motion so far is a failed frame
-  max_speed_mps: 3.0  # kiss_icp: a frame whose pose moved faster than this from the last one is a failed frame (the robot cannot; without it, accepted jumps add up, each within max_jump_m of the motion so far)
-  max_turn_radps: 4.0  # kiss_icp: a frame whose pose turned faster than this from the last one is a failed frame
+  max_jump_m: 2.0  # kiss_icp: a frame whose pose is this far from the motion so far is a failed frame (a gross check: KISS-ICP's single-frame steps are noisy by up to 0.3 m, and a restart keeps its error)
+  max_speed_mps: 10.0  # kiss_icp: a frame whose pose moved faster than this from the last one is a failed frame (no robot can; without it, accepted jumps add up, each within max_jump_m of the motion so far)
+  max_turn_radps: 10.0  # kiss_icp: a frame whose pose turned faster than this from the last one is a failed frame
   background: null  # kiss_icp: register in a separate process, off the frame loop; a frame's pose is then predicted from the last registered ones (default: on in lopf live, off elsewhere, where results must repeat)
 tracking:
   filter: ukf  # a filter per person: ukf | pf (particle filter)

@@ -111,6 +111,12 @@ class OdometryConfig(Strict):
     )
     poses_file: str = Field("", description="mode poses: a TUM (stamp x y z qx qy qz qw) or KITTI (3x4) poses file")
     voxel_size_m: float = Field(0.5, gt=0, description="kiss_icp: voxel size of its map")
+    max_points_per_voxel: int = Field(
+        20,
+        ge=1,
+        description="kiss_icp: points its map keeps in a voxel (fewer: a registration costs less; configs/outdoor.yaml "
+        "keeps 5)",
+    )
     min_range_m: float = Field(0.8, ge=0, description="kiss_icp: closer points are not registered (the robot)")
     max_range_m: float = Field(60.0, gt=0, description="kiss_icp: farther points are not registered")
     deskew: bool = Field(True, description="kiss_icp: undo the motion within a sweep (needs per-point times)")
@@ -121,16 +127,19 @@ class OdometryConfig(Strict):
     )
     min_points: int = Field(300, ge=10, description="kiss_icp: a frame with fewer points is a failed frame")
     max_jump_m: float = Field(
-        0.5, gt=0, description="kiss_icp: a frame whose pose is this far from the motion so far is a failed frame"
+        2.0,
+        gt=0,
+        description="kiss_icp: a frame whose pose is this far from the motion so far is a failed frame (a gross "
+        "check: KISS-ICP's single-frame steps are noisy by up to 0.3 m, and a restart keeps its error)",
     )
     max_speed_mps: float = Field(
-        3.0,
+        10.0,
         gt=0,
-        description="kiss_icp: a frame whose pose moved faster than this from the last one is a failed frame (the "
-        "robot cannot; without it, accepted jumps add up, each within max_jump_m of the motion so far)",
+        description="kiss_icp: a frame whose pose moved faster than this from the last one is a failed frame (no "
+        "robot can; without it, accepted jumps add up, each within max_jump_m of the motion so far)",
     )
     max_turn_radps: float = Field(
-        4.0,
+        10.0,
         gt=0,
         description="kiss_icp: a frame whose pose turned faster than this from the last one is a failed frame",
     )

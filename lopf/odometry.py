@@ -13,10 +13,12 @@ With `odometry.ground: drop`, KISS-ICP registers only the points the detector do
 uneven ground outdoors the ground pulls its estimate sideways (`scripts/odometry_error.py`).
 
 When KISS-ICP fails on a frame (an exception, too few points, a step far from the motion so far, or a motion
-faster than the robot can make: `max_speed_mps`, `max_turn_radps`) the pose is extrapolated from the last motion
+faster than any robot makes: `max_speed_mps`, `max_turn_radps`) the pose is extrapolated from the last motion
 instead, the failure is counted and logged once. Without the bound on speed, registrations each within
 `max_jump_m` of the motion so far added up, and the extrapolated motion with them: in `campus-follow` the world
-frame ran away at 6 m/s.
+frame ran away at 6 m/s. The checks are gross (2 m, 10 m/s, 10 rad/s): KISS-ICP's single-frame steps are noisy
+by up to 0.3 m, so a robot's own bounds rejected good frames, and each restart on an empty map kept the error it
+started from (README, "Ego-motion outdoors").
 """
 
 from __future__ import annotations
@@ -153,6 +155,7 @@ class Registration:
 
         c = KISSConfig()
         c.mapping.voxel_size = self.cfg.voxel_size_m
+        c.mapping.max_points_per_voxel = self.cfg.max_points_per_voxel
         c.data.max_range, c.data.min_range = self.cfg.max_range_m, self.cfg.min_range_m
         c.data.deskew = self.cfg.deskew
         c.registration.max_num_threads = 1

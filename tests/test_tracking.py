@@ -451,9 +451,10 @@ def test_odometry_poses_files_and_failures(tmp_path):
 
 def test_odometry_refuses_a_motion_the_robot_cannot_make():
     """A frame that registers 2 frames ahead of its time (the robot would have moved at 4 m/s) is within
-    max_jump_m of the motion so far, so only the bounds on speed and turn rate find it: the
-    frame fails and its pose is extrapolated. Without them accepted jumps add up (they ran the world frame away at
-    6 m/s in campus-follow)."""
+    max_jump_m of the motion so far, so only bounds on speed and turn rate find it: with a robot's own bounds
+    (3 m/s, 4 rad/s) the frame fails and its pose is extrapolated. Without them accepted jumps add up (they ran
+    the world frame away at 6 m/s in campus-follow). The default bounds are gross (10 m/s, 10 rad/s): KISS-ICP's
+    single-frame steps are too noisy for a robot's own."""
     sim = Simulation(make_scenario("cluttered-3", seed=6))
     frames = [sim.frame(i)[0] for i in range(19)]
     truth = [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
@@ -461,15 +462,15 @@ def test_odometry_refuses_a_motion_the_robot_cannot_make():
     speed = np.linalg.norm(truth[ahead][:3, 3] - truth[11][:3, 3]) / 0.1
     assert 3.0 < speed and np.linalg.norm(truth[ahead][:3, 3] - 2 * truth[11][:3, 3] + truth[10][:3, 3]) < 0.5
     poses = {}
-    for bound in (None, 1000.0):
-        over = {} if bound is None else {"max_speed_mps": bound, "max_turn_radps": bound}
+    for bound in (3.0, 1000.0):
+        over = {"max_speed_mps": bound, "max_turn_radps": 4.0 if bound == 3.0 else bound}
         odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp", **over}}).odometry)
         est = []
         for i, f in enumerate(frames[:14]):
             points = frames[ahead].points if i == 12 else f.points
             est.append(odo.pose(Frame(points=points, stamp_ns=f.stamp_ns, index=f.index)))
         poses[bound] = (est, odo.failures)
-    (est, failures), (free, free_failures) = poses[None], poses[1000.0]
+    (est, failures), (free, free_failures) = poses[3.0], poses[1000.0]
     assert failures == 1 and free_failures == 0
     assert np.linalg.norm(est[12][:2, 3] - truth[12][:2, 3]) < 0.15  # extrapolated
     assert np.linalg.norm(free[12][:2, 3] - truth[ahead][:2, 3]) < 0.15  # without the bound: the jump taken
