@@ -2,11 +2,13 @@
 # configs/outdoor.yaml`, `lopf live --config ...` or `lopf eval configs/outdoor.yaml`. Any key left out keeps
 # its default (`lopf dump-config`).
 #
-# KISS-ICP registers only what the detector does not call ground, and without deskewing. On the simulated
-# suite (seeds 2000-2001) this took campus-follow's TT from 0.676 to 0.914 and vibration's from 0.652 to 0.765,
-# with half the failed registrations (README, "Ego-motion outdoors"). Indoors the default does as well or
-# better, and the closed-loop demo's seeds move to swaps with either change, so it is not the default.
+# KISS-ICP registers only what the detector does not call ground, without deskewing, and its map keeps 5 points
+# a voxel instead of 20. On the simulated suite (seeds 2000-2001) the first two took campus-follow's TT from
+# 0.676 to 0.914 and vibration's from 0.652 to 0.765, with half the failed registrations; the third halves a
+# registration's cost outdoors (README, "Ego-motion outdoors"). Indoors the default does as well or better, and
+# the closed-loop demo's seeds move to swaps with either of the first two, so they are not the default.
 odometry:
   mode: kiss_icp
   ground: drop
   deskew: false
+  max_points_per_voxel: 5
