@@ -8,7 +8,7 @@ import pytest
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from test_cli import read_csv
 
-from conftest import run_lopf
+from conftest import ROOT, run_lopf
 from lopf.config import load_config
 from lopf.detection.detector import Detector
 from lopf.errors import ConfigError
@@ -623,6 +623,33 @@ def test_odometry_can_leave_the_ground_out():
         errors[ground, background] = float(np.sqrt(np.mean(err)))
     assert errors["drop", False] < 0.5 * errors["keep", False]
     np.testing.assert_allclose(poses["drop", True], poses["drop", False], atol=1e-6)
+
+
+def test_odometry_map_keeps_its_points_per_voxel():
+    """odometry.max_points_per_voxel reaches KISS-ICP's map: with configs/outdoor.yaml's 5, no voxel of the map
+    holds more than 5 points (with KISS-ICP's 20, voxels do), and the poses are as near the simulator's."""
+    sim = Simulation(make_scenario("campus-follow", seed=41))
+    detector = Detector.from_config(load_config(None, {}), front_end_only=True)
+    frames = [sim.frame(i)[0] for i in range(15)]
+    grounds = [detector.segment(f.points).ground for f in frames]
+    truth = [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
+    most, rms = {}, {}
+    for per_voxel in (None, 20):
+        over = {} if per_voxel is None else {"odometry": {"max_points_per_voxel": per_voxel}}
+        cfg = load_config(ROOT / "configs" / "outdoor.yaml", over).odometry
+        odo = Odometry(cfg)
+        est = [
+            odo.pose(Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index), g)
+            for f, g in zip(frames, grounds, strict=True)
+        ]
+        icp = odo._reg._icp
+        assert icp.config.mapping.max_points_per_voxel == cfg.max_points_per_voxel and odo.failures == 0
+        voxels = np.floor(icp.local_map.point_cloud() / cfg.voxel_size_m).astype(np.int64)
+        most[cfg.max_points_per_voxel] = int(np.unique(voxels, axis=0, return_counts=True)[1].max())
+        err = [np.sum((e[:2, 3] - t[:2, 3]) ** 2) for e, t in zip(est, truth, strict=True)]
+        rms[cfg.max_points_per_voxel] = float(np.sqrt(np.mean(err)))
+    assert most[5] <= 5 < most[20] <= 20, most
+    assert rms[5] < rms[20] + 0.05, rms
 
 
 def result(stamp: int, status: TargetStatus, tid, pos, tracks=()) -> FrameResult:
