@@ -36,6 +36,7 @@ clustering:
   max_height_m: 2.3
   max_width_m: 1.2  # largest horizontal extent of a cluster box
   min_top_m: 0.6  # a cluster's top stands at least this high above the ground (a person's, seen at any range)
+  max_top_m: 2.2  # a cluster's top stands at most this high above the ground (taller: a pole, a tree or a wall that the region of interest cut, not a person)
   min_thickness_m: 0.012  # clusters of 30 points or more whose horizontal section lies closer than this (RMS) to a line are walls or panels, not bodies
 classifier:
   checkpoint: ''  # CNN checkpoint file; empty: the one shipped with lopf

@@ -88,6 +88,12 @@ class ClusterConfig(Strict):
         ge=0,
         description="a cluster's top stands at least this high above the ground (a person's, seen at any range)",
     )
+    max_top_m: float = Field(
+        2.2,
+        gt=0,
+        description="a cluster's top stands at most this high above the ground (taller: a pole, a tree or a wall "
+        "that the region of interest cut, not a person)",
+    )
     min_thickness_m: float = Field(
         0.012,
         ge=0,

@@ -281,6 +281,36 @@ def test_size_filters_drop_walls_and_keep_people():
     assert min(shares) > 0.7 and np.median(shares) > 0.9, shares
 
 
+def test_clusters_taller_than_people_are_dropped():
+    """Trees, poles and walls that the region of interest cuts at 2.4 m reach higher above the ground than any
+    person (clustering.max_top_m, 2.2 m): outdoors such clusters are dropped, and every person seen is kept."""
+    person = CLASS_CODE["person"]
+    tall, people = 0, 0
+    for seed in (3, 4):
+        for i in (5, 25):
+            frame, _ = sim_frame("campus-follow", seed=seed, i=i)
+            for max_top in (2.2, 10.0):
+                cfg = LopfConfig(clustering={"max_top_m": max_top})
+                seg = Detector.from_config(cfg, front_end_only=True).segment(frame.points)
+                kept = seg.labels >= 0
+                k = int(seg.labels.max()) + 1 if kept.any() else 0
+                top = np.full(k, -np.inf)
+                np.maximum.at(top, seg.labels[kept], seg.height[kept])
+                cls = frame.points["class"][seg.index][kept]
+                share = np.bincount(seg.labels[kept], weights=cls == person, minlength=k) / np.bincount(
+                    seg.labels[kept], minlength=k
+                )
+                if max_top == 2.2:
+                    assert top.max() <= 2.2 + 1e-9
+                    people += int((share > 0.5).sum())
+                    with_rule = (share > 0.5).sum()
+                else:
+                    assert (share[top > 2.2] <= 0.5).all()  # what the rule drops holds no person
+                    assert (share > 0.5).sum() == with_rule
+                    tall += int((top > 2.2).sum())
+    assert tall >= 4 and people >= 4, (tall, people)
+
+
 def test_features_as_the_paper_defines_them():
     # a standing 'person': a vertical cylinder 1.7 m tall, 0.5 m wide, 0.3 m deep, 4 m ahead
     n = 600

@@ -92,6 +92,7 @@ class Clusterer:
         max_height_m=2.3,
         max_width_m=1.2,
         min_top_m=0.6,
+        max_top_m=2.2,
         min_thickness_m=0.012,
         neighbours="auto",
     ):
@@ -99,7 +100,7 @@ class Clusterer:
         self.lam, self.split_min_width, self.merge = dpmeans_lambda_m, split_min_width_m, dpmeans_merge_m
         self.min_points, self.max_points = min_points, max_points
         self.min_height, self.max_height, self.max_width = min_height_m, max_height_m, max_width_m
-        self.min_top, self.min_thickness = min_top_m, min_thickness_m
+        self.min_top, self.max_top, self.min_thickness = min_top_m, max_top_m, min_thickness_m
         self.neighbours = neighbours
 
     @classmethod
@@ -141,7 +142,8 @@ class Clusterer:
         ok &= np.maximum(boxes.size[:, 0], boxes.size[:, 1]) <= self.max_width
         ok &= ~((cnt >= 30) & (thick < self.min_thickness))
         if height is not None and k:
-            ok &= ck.label_max(np.ascontiguousarray(height[idx], dtype=np.float64), lab, k) >= self.min_top
+            top = ck.label_max(np.ascontiguousarray(height[idx], dtype=np.float64), lab, k)
+            ok &= (top >= self.min_top) & (top <= self.max_top)
         out = np.full(len(xyz), -1, dtype=np.int64)
         out[idx] = compact(lab, ok)
         return out, Boxes(boxes.centroid[ok], boxes.size[ok], boxes.yaw[ok])
