@@ -594,15 +594,21 @@ def test_odometry_hand_over_can_wait_until_the_command_is_sent():
     np.testing.assert_allclose(np.array(poses[True]), np.array(poses[False]), atol=1e-9)
 
 
+def campus_frames(n: int):
+    """The first n frames of campus-follow seed 41, the detector's ground of each, and the true poses relative to
+    the first."""
+    sim = Simulation(make_scenario("campus-follow", seed=41))
+    detector = Detector.from_config(load_config(None, {}), front_end_only=True)
+    frames = [sim.frame(i)[0] for i in range(n)]
+    grounds = [detector.segment(f.points).ground for f in frames]
+    return frames, grounds, [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
+
+
 def test_odometry_can_leave_the_ground_out():
     """On open, uneven ground outdoors KISS-ICP's estimate runs sideways on the ground points; registering only
     what the detector does not call ground (odometry.ground: drop) stays nearer the simulator's poses, and the
     odometry process registers the same points as the frame loop."""
-    sim = Simulation(make_scenario("campus-follow", seed=41))
-    detector = Detector.from_config(load_config(None, {}), front_end_only=True)
-    frames = [sim.frame(i)[0] for i in range(40)]
-    grounds = [detector.segment(f.points).ground for f in frames]
-    truth = [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
+    frames, grounds, truth = campus_frames(40)
     errors, poses = {}, {}
     for ground, background in (("keep", False), ("drop", False), ("drop", True)):
         odo = Odometry(
@@ -628,11 +634,7 @@ def test_odometry_can_leave_the_ground_out():
 def test_odometry_map_keeps_its_points_per_voxel():
     """odometry.max_points_per_voxel reaches KISS-ICP's map: with configs/outdoor.yaml's 5, no voxel of the map
     holds more than 5 points (with KISS-ICP's 20, voxels do), and the poses are as near the simulator's."""
-    sim = Simulation(make_scenario("campus-follow", seed=41))
-    detector = Detector.from_config(load_config(None, {}), front_end_only=True)
-    frames = [sim.frame(i)[0] for i in range(15)]
-    grounds = [detector.segment(f.points).ground for f in frames]
-    truth = [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
+    frames, grounds, truth = campus_frames(15)
     most, rms = {}, {}
     for per_voxel in (None, 20):
         over = {} if per_voxel is None else {"odometry": {"max_points_per_voxel": per_voxel}}
