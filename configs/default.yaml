@@ -52,6 +52,7 @@ odometry:
   max_range_m: 60.0  # kiss_icp: farther points are not registered
   deskew: true  # kiss_icp: undo the motion within a sweep (needs per-point times)
   ground: keep  # kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open uneven ground, they pull the estimate sideways)
+  drop_people: false  # kiss_icp: leave the points of the people the detector found out of the registration (they move, and a person close by is a large share of a scan; off: on the simulated suite it did not help)
   min_points: 300  # kiss_icp: a frame with fewer points is a failed frame
   max_jump_m: 2.0  # kiss_icp: a frame whose pose is this far from the motion so far is a failed frame (a gross check: KISS-ICP's single-frame steps are noisy by up to 0.3 m, and a restart keeps its error)
   max_speed_mps: 10.0  # kiss_icp: a frame whose pose moved faster than this from the last one is a failed frame (no robot can; without it, accepted jumps add up, each within max_jump_m of the motion so far)
@@ -75,6 +76,7 @@ tracking:
   weak_score: 0.1  # clusters above this person probability may keep a confirmed track alive (1: never)
   fragment_ratio: 0.0  # a detection within fragment_m of one a confirmed track took, with fewer than this share of its points, is a piece of that person: it starts no track (0: off, the default: a person half hidden behind another looks the same)
   fragment_m: 0.5  # ... (the distance between the two centroids)
+  twin_m: 0.4  # a person detection no track took, this close to a confirmed track's prediction, is that person (a piece of a split cluster, or a step past the gate): it starts no track, and a track that took nothing takes it (0: off)
   confirm_hits: 3  # a tentative track is confirmed after this many detections
   tentative_timeout_s: 0.3  # a tentative track not seen for this long is removed
   lost_after_s: 0.35  # a confirmed track not seen for this long is lost
@@ -91,6 +93,7 @@ target:
   gate_m: 1.0  # the target's track must stay this close to its smoothed prediction
   gate_growth_mps: 0.8  # while lost, the gate grows this much per second ...
   max_gate_m: 4.0  # ... up to this; then the whole scene is searched
+  coast_s: 1.0  # while lost, the gate's centre moves on with the target's last velocity this long, then stays
   reacquired_s: 1.0  # the state stays 'reacquired' this long after a recapture
   reid_threshold: 0.0  # the re-identifier's decision value a candidate must exceed
   reid_other_margin: 1.0  # ... by this much more for a person seen beside the target while it was tracked
@@ -99,6 +102,7 @@ target:
   reid_reject: 2.0  # the target's own track coming back is refused this far below the threshold ...
   reid_reject_frames: 5  # ... and, refused this many frames running, is someone else
   alone_return_s: 2.0  # the target's own track, back within this long with nobody else near it since it was lost, is taken back without the re-identifier (no one it could have swapped onto)
+  other_min_m: 0.5  # a confirmed track seen this far from the target's at least once, while it is tracked, is someone else (nearer: perhaps a second track on the target itself)
   confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target
   smooth_accel_noise_mps2: 1.0  # smoothed trajectory: random acceleration
   smooth_measurement_noise_m: 0.08  # smoothed trajectory: position noise

@@ -131,6 +131,11 @@ class OdometryConfig(Strict):
         description="kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open "
         "uneven ground, they pull the estimate sideways)",
     )
+    drop_people: bool = Field(
+        False,
+        description="kiss_icp: leave the points of the people the detector found out of the registration (they "
+        "move, and a person close by is a large share of a scan; off: on the simulated suite it did not help)",
+    )
     min_points: int = Field(300, ge=10, description="kiss_icp: a frame with fewer points is a failed frame")
     max_jump_m: float = Field(
         2.0,
@@ -205,6 +210,13 @@ class TrackingConfig(Strict):
         "another looks the same)",
     )
     fragment_m: float = Field(0.5, gt=0, description="... (the distance between the two centroids)")
+    twin_m: float = Field(
+        0.4,
+        ge=0,
+        description="a person detection no track took, this close to a confirmed track's prediction, is that "
+        "person (a piece of a split cluster, or a step past the gate): it starts no track, and a track that took "
+        "nothing takes it (0: off)",
+    )
     confirm_hits: int = Field(3, ge=1, description="a tentative track is confirmed after this many detections")
     tentative_timeout_s: float = Field(0.3, gt=0, description="a tentative track not seen for this long is removed")
     lost_after_s: float = Field(0.35, gt=0, description="a confirmed track not seen for this long is lost")
@@ -225,6 +237,11 @@ class TargetConfig(Strict):
     gate_m: float = Field(1.0, gt=0, description="the target's track must stay this close to its smoothed prediction")
     gate_growth_mps: float = Field(0.8, ge=0, description="while lost, the gate grows this much per second ...")
     max_gate_m: float = Field(4.0, gt=0, description="... up to this; then the whole scene is searched")
+    coast_s: float = Field(
+        1.0,
+        ge=0,
+        description="while lost, the gate's centre moves on with the target's last velocity this long, then stays",
+    )
     reacquired_s: float = Field(1.0, ge=0, description="the state stays 'reacquired' this long after a recapture")
     reid_threshold: float = Field(0.0, description="the re-identifier's decision value a candidate must exceed")
     reid_other_margin: float = Field(
@@ -243,6 +260,12 @@ class TargetConfig(Strict):
         ge=0,
         description="the target's own track, back within this long with nobody else near it since it was lost, is "
         "taken back without the re-identifier (no one it could have swapped onto)",
+    )
+    other_min_m: float = Field(
+        0.5,
+        ge=0,
+        description="a confirmed track seen this far from the target's at least once, while it is tracked, is "
+        "someone else (nearer: perhaps a second track on the target itself)",
     )
     confident_separation_m: float = Field(
         1.0, gt=0, description="re-identifier samples only while nobody else is this close to the target"

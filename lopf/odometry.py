@@ -78,8 +78,9 @@ class Odometry:
         if isinstance(self._reg, BackgroundRegistration):
             self._reg.hand_over()
 
-    def pose(self, frame: Frame, ground: np.ndarray | None = None) -> np.ndarray:
-        """T_world_sensor of this frame; `ground`: which of its points the detector calls ground."""
+    def pose(self, frame: Frame, ground: np.ndarray | None = None, people: np.ndarray | None = None) -> np.ndarray:
+        """T_world_sensor of this frame; `ground`: which of its points the detector calls ground; `people`: which
+        belong to people it found (they move: kept out of the registration with `odometry.drop_people`)."""
         if self.mode == "none":
             return np.eye(4)
         if self.mode in ("auto", "truth"):
@@ -93,6 +94,8 @@ class Odometry:
         if self.mode == "poses":
             return self._from_file(frame)
         keep = ~ground if self.cfg.ground == "drop" and ground is not None else None
+        if self.cfg.drop_people and people is not None and people.any():
+            keep = ~people if keep is None else keep & ~people
         return self._reg.pose(frame, keep)
 
     def _from_file(self, frame: Frame) -> np.ndarray:

@@ -71,7 +71,7 @@ class Follower:
         # pose (the odometry may leave out the ground the detector found)
         t = time.perf_counter()
         if in_order:
-            self.T_world_sensor = self.odometry.pose(frame, found.ground)
+            self.T_world_sensor = self.odometry.pose(frame, found.ground, person_points(found.clusters))
         ms["odometry"] = (time.perf_counter() - t) * 1e3
         result = FrameResult(
             frame_index=frame.index,
@@ -123,6 +123,16 @@ class Follower:
                 d = clusters.detection(i)
                 out[which].append(Observation(c[i, :2], float(c[i, 2]), d, appearance_vector(d) if pf else None))
         return out
+
+
+def person_points(clusters) -> np.ndarray | None:
+    """(N_frame,) whether each point of the frame belongs to a cluster the detector calls a person."""
+    if clusters is None or len(clusters) == 0 or not clusters.is_person.any():
+        return None
+    lab = clusters.labels
+    out = lab >= 0
+    out[out] = clusters.is_person[lab[out]]
+    return out
 
 
 def body_centres(centroid: np.ndarray, offset_m: float) -> np.ndarray:

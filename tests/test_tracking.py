@@ -15,7 +15,7 @@ from lopf.errors import ConfigError
 from lopf.eval.tracking import TrackingMetrics
 from lopf.io.labels import LabelBox, LabelFrame, label_frame
 from lopf.odometry import Odometry, _angle, read_poses
-from lopf.pipeline import Follower, body_centres
+from lopf.pipeline import Follower, body_centres, person_points
 from lopf.sim.simulator import Simulation
 from lopf.sim.suite import make_scenario
 from lopf.tracking.association import assign, mahalanobis2
@@ -175,7 +175,7 @@ def test_a_walker_who_stops_dead_keeps_the_track_a_coasting_one_would_take():
 def test_a_piece_split_off_a_tracked_person_starts_no_track():
     """A person's cluster splits (an arm: a tenth of the points, 0.3 m aside): the piece starts no track beside
     theirs; another person as close, seen whole, does."""
-    tr = Tracker(tracking_cfg(fragment_ratio=0.25))
+    tr = Tracker(tracking_cfg(fragment_ratio=0.25, twin_m=0))
     ns = lambda k: int(k * 1e8)  # noqa: E731
     for k in range(10):  # walks +x at 1 m/s, confirmed
         out = tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0)], [])
@@ -185,11 +185,52 @@ def test_a_piece_split_off_a_tracked_person_starts_no_track():
     for k in range(15, 20):  # someone else, whole, comes as close
         out = tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0), obs(1.0 + 0.1 * k, 0.4, n=150)], [])
     assert [t.track_id for t in out] == [1, 2] and out[1].state == TrackState.CONFIRMED
-    tr = Tracker(tracking_cfg())  # off by default: the piece is tracked
+    tr = Tracker(tracking_cfg(twin_m=0))  # off by default: the piece is tracked (unless it is a twin, below)
     for k in range(10):
         tr.step(ns(k), [obs(1.0 + 0.1 * k, 0.0)], [])
     out = tr.step(ns(10), [obs(2.0, 0.0), obs(2.0, 0.3, n=20)], [])
     assert len(out) == 2
+
+
+def test_a_detection_right_beside_a_tracked_person_is_that_person():
+    """tracking.twin_m: a close person's cluster splits in two halves 0.35 m apart, and the half the track does
+    not take starts no track; someone 0.6 m away does. With a tight gate (measurement noise 0.05 m), a person who
+    lunges 0.3 m past it is taken by their own track, which keeps its id. Without the rule (twin_m 0), each of
+    these starts a second track on the one person."""
+    ns = lambda k: int(k * 1e8)  # noqa: E731
+
+    def split(twin_m: float) -> tuple[list, list]:
+        tr = Tracker(tracking_cfg(twin_m=twin_m))
+        counts, out = [], []
+        for k in range(30):
+            x = 1.0 + 0.03 * k
+            people = [obs(x, 0.0)]
+            if 10 <= k < 15:  # the cluster splits: two halves either side of the body's centre
+                people = [obs(x, -0.175, n=120), obs(x, 0.175, n=80)]
+            if k >= 20:
+                people.append(obs(x, 0.6))
+            out = tr.step(ns(k), people, [])
+            counts.append(len(out))
+        return counts, out
+
+    counts, out = split(0.4)
+    assert counts[:20] == [1] * 20, "a half of a split cluster started a second track"
+    assert [t.track_id for t in out] == [1, 2] and all(t.state == TrackState.CONFIRMED for t in out)
+    counts, _ = split(0.0)
+    assert counts[14] == 2
+
+    def lunge(twin_m: float) -> list:
+        tr = Tracker(tracking_cfg(twin_m=twin_m, measurement_noise_m=0.05))
+        x = 1.0
+        for k in range(50):
+            x += (0.03 if k < 30 else 0.16) + (0.15 if k == 30 else 0.0)
+            out = tr.step(ns(k), [obs(x, 0.0)], [])
+        return out
+
+    out = lunge(0.4)
+    assert [t.track_id for t in out] == [1] and out[0].state == TrackState.CONFIRMED
+    assert out[0].position_m[0] == pytest.approx(5.25, abs=0.1)
+    assert [t.track_id for t in lunge(0.0) if t.state == TrackState.CONFIRMED] == [2]
 
 
 def test_a_newcomer_is_judged_on_its_mean_verdict_over_relaxed_after_s():
@@ -351,6 +392,50 @@ def test_without_a_model_the_lost_target_is_looked_for_by_position_past_the_gate
     assert states[60].status == TargetStatus.LOST
     assert states[-1].status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
     assert np.linalg.norm(states[-1].position_world_m[:2] - [2.5, 0.0]) < 0.2
+
+
+def test_the_lost_targets_gate_moves_on_for_coast_s_then_stays():
+    """target.coast_s: the target walks +x at 1 m/s and vanishes; the gate's centre (the target's reported
+    position) moves on with their last velocity until 1 s after they are declared lost (0.4 s unseen), then
+    stays, while the gate grows; it does not run on at walking speed for as long as the target stays lost."""
+    steps = [[obs(1.5 + 0.1 * k, 0.0)] if k < 20 else [] for k in range(50)]
+    for coast_s, moved in ((1.0, 1.45), (100.0, 3.0)):
+        states = _target_run(steps, {"coast_s": coast_s})
+        assert states[25].status == TargetStatus.LOST
+        last_seen = states[19].position_world_m[0]
+        assert states[49].position_world_m[0] - last_seen == pytest.approx(moved, abs=0.25), coast_s
+
+
+def test_a_track_right_on_the_target_is_not_taken_for_someone_else():
+    """target.other_min_m: while the target is tracked, a confirmed track 0.3 m from it (a second track on the
+    target's own split cluster) is not put among the other people, whom the lost target is never taken back
+    for without a clear verdict; one 0.8 m away is, and stays there when it comes near."""
+    steps = []
+    for k in range(40):
+        people = [obs(3.0, 0.0)]
+        if 10 <= k < 30:  # someone beside the target, who then walks up to 0.3 m
+            people.append(obs(3.0, max(0.8 - 0.05 * max(k - 20, 0), 0.3)))
+        steps.append(people)
+    from lopf.tracking.target import TargetManager
+
+    tr = Tracker(tracking_cfg(twin_m=0))  # the tracker lets both be tracks
+    for min_m, expected in ((0.5, {2}), (0.0, {2})):
+        tr.reset()
+        tm = TargetManager(load_config(None, {"target": {"other_min_m": min_m}}).target, None)
+        for k, people in enumerate(steps):
+            tracks = tr.step(int(k * 1e8), people, [])
+            tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4))
+        assert tm.others == expected
+    # a second track born right on the target
+    steps = [[obs(3.0, 0.0)] + ([obs(3.0, 0.3)] if k >= 10 else []) for k in range(30)]
+    for min_m, expected in ((0.5, set()), (0.0, {2})):
+        tr.reset()
+        tm = TargetManager(load_config(None, {"target": {"other_min_m": min_m}}).target, None)
+        for k, people in enumerate(steps):
+            tracks = tr.step(int(k * 1e8), people, [])
+            tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4))
+        assert tm.status == TargetStatus.TRACKING and tm.track_id == 1
+        assert tm.others == expected, min_m
 
 
 def test_someone_who_hides_the_lost_target_is_not_taken_for_it():
@@ -652,6 +737,34 @@ def test_odometry_map_keeps_its_points_per_voxel():
         rms[cfg.max_points_per_voxel] = float(np.sqrt(np.mean(err)))
     assert most[5] <= 5 < most[20] <= 20, most
     assert rms[5] < rms[20] + 0.05, rms
+
+
+def test_odometry_leaves_the_people_out_of_its_map():
+    """odometry.drop_people: the points of the people the detector finds do not reach KISS-ICP's map (they move);
+    without it, the map holds points on the person walking ahead of the robot."""
+    sim = Simulation(make_scenario("campus-follow", seed=41))
+    cfg = load_config(None, {"odometry": {"mode": "kiss_icp"}})
+    detector = Detector.from_config(cfg)
+    frames = [sim.frame(i)[0] for i in range(3)]
+    found = [detector.detect(f.points) for f in frames]
+    people = [person_points(d.clusters) for d in found]
+    assert all(p is not None and p.sum() > 100 for p in people), "no person found: nothing to test"
+    on_people = {}
+    for drop in (True, False):
+        odo = Odometry(cfg.odometry.model_copy(update={"drop_people": drop}))
+        for f, d, p in zip(frames, found, people, strict=True):
+            pose = odo.pose(Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index), d.ground, p)
+        world = odo._reg._icp.local_map.point_cloud()
+        # the map's points on the last frame's people: within their boxes, above the ground they stand on
+        local = (world - pose[:3, 3]) @ pose[:3, :3]
+        count = 0
+        person = d.clusters.is_person
+        for c, size in zip(d.clusters.centroid[person], d.clusters.boxes.size[person], strict=True):
+            inside = np.linalg.norm(local[:, :2] - c[:2], axis=1) < 0.5 * size[:2].max() + 0.05
+            count += int((inside & (local[:, 2] > c[2] - 0.3)).sum())
+        on_people[drop] = count
+    # (a stray point the outlier removal took off a person, not in their cluster, may stay)
+    assert on_people[False] >= 20 and on_people[True] <= 0.1 * on_people[False], on_people
 
 
 def result(stamp: int, status: TargetStatus, tid, pos, tracks=()) -> FrameResult:

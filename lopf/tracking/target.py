@@ -7,13 +7,15 @@ point given in the first sensor frame (`--target-at X,Y`); `id` a track id (`--t
 
 While tracking, the target's track must stay inside the gate: a circle of `gate_m` around the smoothed prediction
 of where the target is. When the track is lost, removed, or leaves the gate, the target is lost; the gate then
-grows with the time lost (`gate_growth_mps`, up to `max_gate_m`); a confirmed person inside it, the nearest, is
+grows with the time lost (`gate_growth_mps`, up to `max_gate_m`), its centre moving on with the target's last
+velocity for `coast_s`, then staying; a confirmed person inside it, the nearest, is
 taken back — if the re-identifier (consulted only now) says it is the target, or while the re-identifier has no
 model yet. A newcomer whose verdicts over the last `relaxed_after_s` average a little below the threshold
 (`reid_relax`) is taken when that average stands out from every other candidate's: people who come back show the
 side they never showed while followed. Past the gate's largest size, the whole scene is searched with the
 re-identifier alone (with no model yet, the search stays within the gate, by position). Tracks that were seen
-beside the target while it was tracked are other people and taken only on a clear verdict; the target's own track,
+beside the target while it was tracked (at least `other_min_m` from it once: nearer, a track may be a second
+one on the target itself) are other people and taken only on a clear verdict; the target's own track,
 coming back, is taken unless the re-identifier rejects it (`reid_reject`, `reid_reject_frames` frames running: a
 track can swap onto someone who passed close by); back within `alone_return_s` with no other track near it since
 the target was lost, it is taken without asking (far away, a person's clusters come and go, and the re-identifier,
@@ -78,6 +80,11 @@ class Smoother:
     def update(self, xy: np.ndarray) -> None:
         self.kf.update(xy)
 
+    def stop(self) -> None:
+        """Predict no further motion (the velocity set to zero, its uncertainty kept)."""
+        if self.kf is not None:
+            self.kf.x[2:4] = 0.0
+
     @property
     def position(self) -> np.ndarray:
         return self.kf.x[:2].copy()
@@ -121,6 +128,8 @@ class TargetManager:
             self._select(stamp_ns, by_id, T_world_sensor)
         else:
             self.smoother.predict(dt)
+            if self.lost_since_ns is not None and (stamp_ns - self.lost_since_ns) * 1e-9 > self.cfg.coast_s:
+                self.smoother.stop()  # lost this long: where they went is anyone's guess; the gate grows instead
             self._follow(stamp_ns, by_id, T_world_sensor[:2, 3])
         if self.reid is not None:
             self.reid.tick(stamp_ns)
@@ -309,8 +318,9 @@ class TargetManager:
         self.z_m = t.position_m[2]
         # bookkeeping of who is not the target, and the re-identifier's samples while tracking is confident
         others = [(o, ot) for o, ot in by_id.values() if o.track_id != r.track_id and o.state == TrackState.CONFIRMED]
-        for o, _ in others:
-            self.others.add(o.track_id)
+        for o, ot in others:  # one right on the target may be the target's own twin (its cluster split)
+            if np.linalg.norm(ot.position_m[:2] - t.position_m[:2]) >= self.cfg.other_min_m:
+                self.others.add(o.track_id)
         if self.reid is None or self.status != TargetStatus.TRACKING or r.detection is None or r.weak:
             return
         near = [np.linalg.norm(ot.position_m[:2] - t.position_m[:2]) for _, ot in others]

@@ -7,7 +7,10 @@ A confirmed track that no person detection matched may take a weaker cluster (pe
 wall, keeps their track; such updates never confirm a track, nor bring a lost one back. A person detection
 that no track took, within `fragment_m` of one a confirmed track took and with under `fragment_ratio` of its
 points, is a piece of that person (an arm split off the body) and starts no track; this is off by default
-(`fragment_ratio` 0), since a person half hidden behind another looks the same.
+(`fragment_ratio` 0), since a person half hidden behind another looks the same. An unmatched person detection
+within `twin_m` of a confirmed track's prediction starts no track either: closer than two bodies can stand, it is
+that person, split in two clusters or stepping past a gate the filter drew too tight; a track that took nothing
+takes it.
 """
 
 from __future__ import annotations
@@ -86,6 +89,11 @@ class Tracker:
         # 1) person detections: one optimal assignment over the gated costs
         matched = self._associate(people, [t.state != TrackState.REMOVED for t in self.tracks], cfg.gate_chi2, stamp_ns)
         unmatched = [j for j in range(len(people)) if j not in matched.values()]
+        # 1b) a person detection no track took, right beside a confirmed track, is that person: a piece of them
+        # when the track took another detection (the cluster split), their new position when it took none (the
+        # person sped up past the gate); it starts no track of its own
+        if cfg.twin_m > 0 and unmatched:
+            unmatched = self._twins(people, unmatched, matched, stamp_ns)
         # 2) confirmed tracks left over may take a weak cluster inside a tighter gate (a lost one may not: coasting,
         # it would be revived by whatever object its prediction runs into)
         if weak and cfg.weak_score < 1:
@@ -174,6 +182,35 @@ class Tracker:
                 t.hits += 1
                 t.last_hit_ns = stamp_ns
         return dict(pairs)
+
+    def _twins(self, people: list[Observation], unmatched: list[int], matched: dict, stamp_ns: int) -> list[int]:
+        """Of the unmatched person detections, those that start tracks: not within `twin_m` of a confirmed
+        track's prediction. A confirmed track that took nothing takes the nearest such detection."""
+        confirmed = [i for i, t in enumerate(self.tracks) if t.state == TrackState.CONFIRMED]
+        if not confirmed:
+            return unmatched
+        zp, _ = self.bank.gating()
+        z = np.array([people[j].xy for j in unmatched])
+        d = np.linalg.norm(z[:, None] - zp[confirmed][None], axis=2)  # (unmatched, confirmed)
+        near = d.min(axis=1) < self.cfg.twin_m
+        free = [k for k, i in enumerate(confirmed) if i not in matched]
+        take: dict[int, int] = {}  # track row -> observation index
+        for k in free:
+            col = d[:, k]
+            best = int(np.argmin(np.where(near, col, np.inf)))
+            if near[best] and col[best] < self.cfg.twin_m and unmatched[best] not in take.values():
+                take[confirmed[k]] = unmatched[best]
+        if take:
+            rows = np.array(list(take))
+            self.bank.update(rows, np.array([people[j].xy for j in take.values()]))
+            for r, j in take.items():
+                t, o = self.tracks[r], people[j]
+                t.last_update_ns = t.last_hit_ns = stamp_ns
+                t.hits += 1
+                t.z_m = o.z
+                t.detection, t.detection_world, t.weak = o.detection, np.array([*o.xy, o.z]), False
+                matched[r] = j
+        return [j for j, n in zip(unmatched, near, strict=True) if not n]
 
     def _fragment(self, o: Observation, people: list[Observation], matched: dict) -> bool:
         cfg = self.cfg
