@@ -104,6 +104,11 @@ target:
   alone_return_s: 2.0  # the target's own track, back within this long with nobody else near it since it was lost, is taken back without the re-identifier (no one it could have swapped onto)
   other_min_m: 0.5  # a confirmed track seen this far from the target's at least once, while it is tracked, is someone else (nearer: perhaps a second track on the target itself)
   confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target
+  encounter_m: 0.0  # someone who comes this close to the tracked target may have swapped tracks with them ... (0, the default: never checked; the paper consults the re-identifier only while the target is lost, and this check consults it while the target is tracked, e.g. 0.5)
+  encounter_apart_m: 0.8  # ... once the two stand this far apart again ...
+  encounter_frames: 3  # ... the re-identifier's verdicts on both over this many frames ...
+  encounter_margin: 1.0  # ... move the target to the other track if its mean verdict is this much higher
+  encounter_window_s: 3.0  # ... within this long of the encounter
   smooth_accel_noise_mps2: 1.0  # smoothed trajectory: random acceleration
   smooth_measurement_noise_m: 0.08  # smoothed trajectory: position noise
 reid:

@@ -270,6 +270,21 @@ class TargetConfig(Strict):
     confident_separation_m: float = Field(
         1.0, gt=0, description="re-identifier samples only while nobody else is this close to the target"
     )
+    encounter_m: float = Field(
+        0.0,
+        ge=0,
+        description="someone who comes this close to the tracked target may have swapped tracks with them ... "
+        "(0, the default: never checked; the paper consults the re-identifier only while the target is lost, and "
+        "this check consults it while the target is tracked, e.g. 0.5)",
+    )
+    encounter_apart_m: float = Field(0.8, gt=0, description="... once the two stand this far apart again ...")
+    encounter_frames: int = Field(
+        3, ge=1, description="... the re-identifier's verdicts on both over this many frames ..."
+    )
+    encounter_margin: float = Field(
+        1.0, ge=0, description="... move the target to the other track if its mean verdict is this much higher"
+    )
+    encounter_window_s: float = Field(3.0, gt=0, description="... within this long of the encounter")
     smooth_accel_noise_mps2: float = Field(1.0, gt=0, description="smoothed trajectory: random acceleration")
     smooth_measurement_noise_m: float = Field(0.08, gt=0, description="smoothed trajectory: position noise")
 

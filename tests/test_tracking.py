@@ -438,6 +438,75 @@ def test_a_track_right_on_the_target_is_not_taken_for_someone_else():
         assert tm.others == expected, min_m
 
 
+def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
+    """target.encounter_*: the target (tall, light clothes) and a passer-by (short, dark) walk into each other,
+    are one cluster for half a second, and both turn back: the target's track, going on as it was, takes the
+    passer-by, and the passer-by's takes the target. Once the two stand 0.8 m apart, the re-identifier's verdicts
+    on both tracks over three frames move the target back to the right track; without the check
+    (encounter_m 0) lopf follows the passer-by."""
+    from lopf.tracking.target import TargetManager
+
+    rng = np.random.default_rng(3)
+    looks = {True: rng.uniform(0, 0.05, N_SHAPE), False: rng.uniform(0, 0.05, N_SHAPE)}  # two shapes
+
+    def person(x: float, y: float, tall: bool, n: int = 300) -> Observation:
+        h, shade = (1.85, 70.0) if tall else (1.55, 8.0)
+        d = Detection(
+            np.array([x, y, 0.9]),
+            np.array([0.35, 0.5, h]) + rng.normal(0, 0.02, 3),
+            0.0,
+            0.95,
+            n,
+            features=np.r_[n, np.hypot(x, y), looks[tall] + rng.normal(0, 0.005, N_SHAPE)],
+            top_m=h + rng.normal(0, 0.02),
+            intensity_profile=np.array([shade, shade]) + rng.normal(0, 2, 2),
+        )
+        return Observation(np.array([x, y]), 0.9, d)
+
+    steps = []
+    for k in range(110):
+        if k < 60:  # the target stands, tracked; the passer-by stands 3 m to the side
+            ya, yb = 0.0, 3.0
+        else:  # both walk towards each other at 1 m/s, meet at y = 1.5 (k = 75), and turn back
+            s = 0.1 * (k - 60)
+            ya, yb = (s, 3.0 - s) if k < 75 else (3.0 - s, s)
+        if 72 <= k < 78:  # one cluster for both
+            steps.append([person(3.0, 0.5 * (ya + yb), tall=True, n=600)])
+        else:
+            steps.append([person(3.0, ya, tall=True), person(3.0, yb, tall=False)])
+
+    def run(encounter_m: float) -> list:
+        cfg = load_config(
+            None,
+            {
+                "target": {"encounter_m": encounter_m},
+                "reid": {"background": False, "activation_s": 0.0, "min_positive": 10},
+            },
+        )
+        reid = Reidentifier(cfg.reid)
+        tr, tm = Tracker(cfg.tracking), TargetManager(cfg.target, reid)
+        out = []
+        try:
+            for k, people in enumerate(steps):
+                tracks = tr.step(int(k * 1e8), people, [])
+                out.append(tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4)))
+            assert reid.ready
+        finally:
+            reid.close()
+        return out, tm
+
+    def target_y(k: int) -> float:
+        return 0.0 if k < 60 else (0.1 * (k - 60) if k < 75 else 3.0 - 0.1 * (k - 60))
+
+    states, tm = run(0.5)
+    assert tm.corrections == 1
+    for k in range(95, 110):
+        assert states[k].target_id == 1
+        assert abs(states[k].position_world_m[1] - target_y(k)) < 0.3, f"frame {k}: following the passer-by"
+    states, tm = run(0.0)
+    assert abs(states[-1].position_world_m[1] - target_y(109)) > 1.0, "no swap: nothing was tested"
+
+
 def test_someone_who_hides_the_lost_target_is_not_taken_for_it():
     """The target stands 3 m ahead; a passer-by crosses 0.7 m in front of them and hides them for 0.8 s. With no
     re-identifier to ask, the passer-by, who was seen beside the target, is not taken back for it (by position

@@ -24,6 +24,11 @@ it is no longer surely someone else, unless it stands between the sensor and the
 position alone (no model yet) it is taken only once the own track is gone: the two may have merged into one
 cluster, and the own track come back when they part. A recapture keeps the target's id: `target_id` is the id of
 the first track followed.
+
+With `encounter_m` (off by default), someone who came that near the tracked target is weighed against the
+target's track once the two stand apart again, and the target moves to their track when the re-identifier clearly
+prefers it: clusters that merged can hand the tracks over the wrong way when they part. This consults the
+re-identifier while the target is tracked, which the paper does not.
 """
 
 from __future__ import annotations
@@ -116,6 +121,8 @@ class TargetManager:
         self._crowded = False  # while lost: another track has come near the own track or the gate's centre
         self._suspects: set[int] = set()  # while lost: tracks beside the target when it was lost (maybe swapped)
         self.verdicts: list[tuple[int, float]] = []  # this frame's re-identifier verdicts (track id, score)
+        self._encounters: dict[int, list] = {}  # tracks that came near the target: id -> [since, own, theirs]
+        self.corrections = 0  # times the target was moved to another track after an encounter
 
     def step(
         self, stamp_ns: int, records: list[TrackRecord], tracks: list[Track], T_world_sensor: np.ndarray
@@ -185,6 +192,8 @@ class TargetManager:
                 and np.linalg.norm(mine[1].position_m[:2] - centre) <= self._gate_radius(stamp_ns) + 0.5 * cfg.gate_m
             )
             if ok:
+                if self.reid is not None and self.cfg.encounter_m > 0 and self._after_encounter(stamp_ns, mine, by_id):
+                    return
                 self._update(stamp_ns, mine, by_id)
                 if self.status == TargetStatus.REACQUIRED and (stamp_ns - self.reacquired_ns) * 1e-9 > cfg.reacquired_s:
                     self.status = TargetStatus.TRACKING
@@ -197,6 +206,10 @@ class TargetManager:
             # a track right beside the target when it was lost may have swapped with it: not surely someone else;
             # one that stands between the sensor and the target hides it, and is not it
             self._suspects = set()
+            for tid in self._encounters:  # someone who came near the target lately may have swapped with it
+                if tid in by_id:
+                    self.others.discard(tid)
+                    self._suspects.add(tid)
             for r, t in by_id.values():
                 near = np.linalg.norm(t.position_m[:2] - centre) < cfg.confident_separation_m
                 if r.track_id != self.track_id and near and not _hides(sensor_xy, t.position_m[:2], centre):
@@ -270,6 +283,55 @@ class TargetManager:
             if inside.any():
                 self._recapture(stamp_ns, cands[int(np.argmin(np.where(inside, d, np.inf)))], by_id)
 
+    def _after_encounter(self, stamp_ns: int, mine, by_id: dict) -> bool:
+        """Someone who came within `encounter_m` of the target (their clusters may have merged, and the tracks
+        swapped when they parted) is weighed against the target's track once the two stand apart again: over
+        `encounter_frames` frames of theirs, the re-identifier's mean verdict on each (on the target's track while
+        it is seen). When theirs clears the threshold and beats the target's track's by `encounter_margin` (or the
+        target's track went unseen), the target moves to their track (a swap undone).
+        Returns whether it moved."""
+        cfg = self.cfg
+        here = mine[1].position_m[:2]
+        for r, t in by_id.values():
+            if r.track_id != self.track_id and r.state != TrackState.TENTATIVE:
+                if np.linalg.norm(t.position_m[:2] - here) < cfg.encounter_m:
+                    self._encounters[r.track_id] = [stamp_ns, [], []]  # (again) near: judged once apart
+        if not self._encounters or not self.reid.ready:
+            return False
+        for tid, entry in list(self._encounters.items()):
+            other = by_id.get(tid)
+            if other is None or tid == self.track_id or (stamp_ns - entry[0]) * 1e-9 > cfg.encounter_window_s:
+                del self._encounters[tid]
+                continue
+            r, t = other
+            apart = np.linalg.norm(t.position_m[:2] - here) >= cfg.encounter_apart_m
+            if not apart or r.state != TrackState.CONFIRMED or r.detection is None:
+                continue
+            seen = [r.detection] if mine[0].detection is None else [r.detection, mine[0].detection]
+            scores = self.reid.scores(seen)
+            entry[2].append(float(scores[0]))
+            self.verdicts.append((tid, float(scores[0])))
+            if len(scores) > 1:  # the target's track may coast, unseen: nothing to score
+                entry[1].append(float(scores[1]))
+                self.verdicts.append((self.track_id, float(scores[1])))
+            if len(entry[2]) < cfg.encounter_frames:
+                continue
+            del self._encounters[tid]
+            m_theirs = float(np.mean(entry[2]))
+            m_own = float(np.mean(entry[1])) if entry[1] else -np.inf
+            if m_theirs > cfg.reid_threshold and m_theirs - m_own >= cfg.encounter_margin:
+                self.others.add(self.track_id)
+                self.others.discard(tid)
+                self.corrections += 1
+                self.track_id = tid
+                self.status = TargetStatus.REACQUIRED
+                self.reacquired_ns = stamp_ns
+                self._encounters = {}
+                self.smoother.reset(t.position_m[:2])
+                self._update(stamp_ns, other, by_id, smooth=False)
+                return True
+        return False
+
     def _someone_near(self, by_id: dict, mine, centre: np.ndarray) -> bool:
         """Whether a track other than the own one (in any state) is near the own track or the gate's centre."""
         sep = self.cfg.confident_separation_m
@@ -307,6 +369,7 @@ class TargetManager:
         self._scored = {}
         self._refused = 0
         self._crowded = False
+        self._encounters.pop(r.track_id, None)  # the others met lately are still weighed against it
         self.recaptures += 1
         self.smoother.reset(t.position_m[:2])
         self._update(stamp_ns, rt, by_id, smooth=False)
