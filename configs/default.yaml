@@ -90,6 +90,7 @@ target:
   select_radius_m: 1.0  # position: the person must be this close to the point
   grab_range_m: 3.0  # auto: the person must be this close ...
   grab_bearing_deg: 45.0  # ... and this far off the sensor's x axis at most
+  grab_bearing_weight: 1.0  # ... the nearest such, each distance times 1 + this x bearing / grab_bearing_deg (0: the nearest)
   gate_m: 1.0  # the target's track must stay this close to its smoothed prediction
   gate_growth_mps: 0.8  # while lost, the gate grows this much per second ...
   max_gate_m: 4.0  # ... up to this; then the whole scene is searched

@@ -234,6 +234,11 @@ class TargetConfig(Strict):
     select_radius_m: float = Field(1.0, gt=0, description="position: the person must be this close to the point")
     grab_range_m: float = Field(3.0, gt=0, description="auto: the person must be this close ...")
     grab_bearing_deg: float = Field(45.0, gt=0, le=180, description="... and this far off the sensor's x axis at most")
+    grab_bearing_weight: float = Field(
+        1.0,
+        ge=0,
+        description="... the nearest such, each distance times 1 + this x bearing / grab_bearing_deg (0: the nearest)",
+    )
     gate_m: float = Field(1.0, gt=0, description="the target's track must stay this close to its smoothed prediction")
     gate_growth_mps: float = Field(0.8, ge=0, description="while lost, the gate grows this much per second ...")
     max_gate_m: float = Field(4.0, gt=0, description="... up to this; then the whole scene is searched")

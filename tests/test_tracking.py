@@ -343,6 +343,32 @@ def test_selection_by_position_and_by_id():
     assert r.target.target_id == 2
 
 
+def test_automatic_selection_takes_the_person_in_front_of_a_companion_as_near():
+    """target.grab_bearing_weight: of two people side by side, the one 2.0 m straight ahead and a companion 1.95 m
+    away 18 degrees off, the one in front is followed (the nearest alone, weight 0, takes the companion); of one
+    2.8 m ahead and one 1.2 m away 30 degrees off, the near one. Then the real scene where it happened:
+    `side-by-side` seed 3000, the target 1.55 m ahead and its companion's centroid 1.54 m away, 23 degrees off."""
+
+    def picked(people: list, weight: float) -> np.ndarray:
+        states = _target_run([people] * 5, {"grab_bearing_weight": weight})
+        return states[-1].position_world_m[:2]
+
+    side = [obs(1.85, -0.6), obs(2.0, 0.0)]
+    np.testing.assert_allclose(picked(side, 1.0), [2.0, 0.0], atol=0.05)
+    np.testing.assert_allclose(picked(side, 0.0), [1.85, -0.6], atol=0.05)
+    far_ahead = [obs(2.8, 0.0), obs(1.2 * np.cos(0.52), 1.2 * np.sin(0.52))]
+    np.testing.assert_allclose(picked(far_ahead, 1.0), far_ahead[1].xy, atol=0.05)
+    sim = Simulation(make_scenario("side-by-side", seed=3000))
+    for weight, on_target in ((1.0, True), (0.0, False)):
+        f = follower(target={"grab_bearing_weight": weight})
+        for i in range(5):
+            frame, record = sim.frame(i)
+            r = f.step(frame)
+        f.close()
+        target = next(b for b in label_frame(record).objects if b.target)
+        assert (np.linalg.norm(r.target.position_sensor_m[:2] - target.center_m[:2]) < 0.3) == on_target, weight
+
+
 def test_recapture_after_leaving_keeps_the_target_id():
     """The target leaves through a door for over 5 s and comes back: the re-identifier takes back the same
     person under the same target id."""

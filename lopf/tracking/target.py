@@ -162,8 +162,11 @@ class TargetManager:
             for r, t in confirmed:
                 p = inv @ np.array([*t.position_m[:2], self.z_m, 1.0])
                 d, bearing = float(np.hypot(p[0], p[1])), float(np.degrees(np.arctan2(p[1], p[0])))
-                if d <= cfg.grab_range_m and abs(bearing) <= cfg.grab_bearing_deg and (best is None or d < best[0]):
-                    best = (d, r, t)
+                # the nearest, with distance weighed by how far off ahead (two people side by side at about the
+                # same range: the one in front of the robot)
+                cost = d * (1.0 + cfg.grab_bearing_weight * abs(bearing) / cfg.grab_bearing_deg)
+                if d <= cfg.grab_range_m and abs(bearing) <= cfg.grab_bearing_deg and (best is None or cost < best[0]):
+                    best = (cost, r, t)
             pick = best[1:] if best else None
         if pick is None:
             return
