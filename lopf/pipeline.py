@@ -71,7 +71,8 @@ class Follower:
         # pose (the odometry may leave out the ground the detector found)
         t = time.perf_counter()
         if in_order:
-            self.T_world_sensor = self.odometry.pose(frame, found.ground, person_points(found.clusters))
+            people = person_points(found.clusters) if self.cfg.odometry.drop_people else None
+            self.T_world_sensor = self.odometry.pose(frame, found.ground, people)
         ms["odometry"] = (time.perf_counter() - t) * 1e3
         result = FrameResult(
             frame_index=frame.index,

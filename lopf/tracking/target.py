@@ -326,12 +326,8 @@ class TargetManager:
                 self.others.add(self.track_id)
                 self.others.discard(tid)
                 self.corrections += 1
-                self.track_id = tid
-                self.status = TargetStatus.REACQUIRED
-                self.reacquired_ns = stamp_ns
+                self._recapture(stamp_ns, other, by_id)
                 self._encounters = {}
-                self.smoother.reset(t.position_m[:2])
-                self._update(stamp_ns, other, by_id, smooth=False)
                 return True
         return False
 

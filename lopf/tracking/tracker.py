@@ -173,6 +173,11 @@ class Tracker:
         rows = np.array([r for r, _ in pairs])
         cols = np.array([c for _, c in pairs])
         self.bank.update(rows, z[cols], None if app is None else app[cols], (z, app))
+        self._took(pairs, obs, stamp_ns, is_weak)
+        return dict(pairs)
+
+    def _took(self, pairs, obs: list[Observation], stamp_ns: int, is_weak: bool = False) -> None:
+        """The records of tracks that took observations this frame: pairs (track row, observation index)."""
         for r, c in pairs:
             t, o = self.tracks[r], obs[c]
             t.last_update_ns = stamp_ns
@@ -181,7 +186,6 @@ class Tracker:
             if not is_weak:
                 t.hits += 1
                 t.last_hit_ns = stamp_ns
-        return dict(pairs)
 
     def _twins(self, people: list[Observation], unmatched: list[int], matched: dict, stamp_ns: int) -> list[int]:
         """Of the unmatched person detections, those that start tracks: not within `twin_m` of a confirmed
@@ -193,23 +197,17 @@ class Tracker:
         z = np.array([people[j].xy for j in unmatched])
         d = np.linalg.norm(z[:, None] - zp[confirmed][None], axis=2)  # (unmatched, confirmed)
         near = d.min(axis=1) < self.cfg.twin_m
-        free = [k for k, i in enumerate(confirmed) if i not in matched]
         take: dict[int, int] = {}  # track row -> observation index
-        for k in free:
-            col = d[:, k]
-            best = int(np.argmin(np.where(near, col, np.inf)))
-            if near[best] and col[best] < self.cfg.twin_m and unmatched[best] not in take.values():
-                take[confirmed[k]] = unmatched[best]
+        for k, row in enumerate(confirmed):
+            if row in matched:
+                continue
+            best = int(np.argmin(d[:, k]))
+            if d[best, k] < self.cfg.twin_m and unmatched[best] not in take.values():
+                take[row] = unmatched[best]
         if take:
-            rows = np.array(list(take))
-            self.bank.update(rows, np.array([people[j].xy for j in take.values()]))
-            for r, j in take.items():
-                t, o = self.tracks[r], people[j]
-                t.last_update_ns = t.last_hit_ns = stamp_ns
-                t.hits += 1
-                t.z_m = o.z
-                t.detection, t.detection_world, t.weak = o.detection, np.array([*o.xy, o.z]), False
-                matched[r] = j
+            self.bank.update(np.array(list(take)), np.array([people[j].xy for j in take.values()]))
+            self._took(take.items(), people, stamp_ns)
+            matched.update(take)
         return [j for j, n in zip(unmatched, near, strict=True) if not n]
 
     def _fragment(self, o: Observation, people: list[Observation], matched: dict) -> bool:
