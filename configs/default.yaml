@@ -110,6 +110,10 @@ target:
   encounter_frames: 3  # ... the re-identifier's verdicts on both over this many frames ...
   encounter_margin: 1.0  # ... move the target to the other track if its mean verdict is this much higher
   encounter_window_s: 3.0  # ... within this long of the encounter
+  merge_m: 0.35  # another person's track that took nothing this close to the target's (their clusters merged) starts a check of the split ... (0: never checked)
+  merge_apart_m: 0.6  # ... once that track, or one born since, stands this far apart ...
+  merge_margin_m: 0.5  # ... the pairing of the two tracks with the two people's motion before the merge that fits this much better (summed distances) decides which is the target ...
+  merge_window_s: 3.0  # ... within this long of the merge
   smooth_accel_noise_mps2: 1.0  # smoothed trajectory: random acceleration
   smooth_measurement_noise_m: 0.08  # smoothed trajectory: position noise
 reid:

@@ -290,6 +290,22 @@ class TargetConfig(Strict):
         1.0, ge=0, description="... move the target to the other track if its mean verdict is this much higher"
     )
     encounter_window_s: float = Field(3.0, gt=0, description="... within this long of the encounter")
+    merge_m: float = Field(
+        0.35,
+        ge=0,
+        description="another person's track that took nothing this close to the target's (their clusters merged) "
+        "starts a check of the split ... (0: never checked)",
+    )
+    merge_apart_m: float = Field(
+        0.6, gt=0, description="... once that track, or one born since, stands this far apart ..."
+    )
+    merge_margin_m: float = Field(
+        0.5,
+        ge=0,
+        description="... the pairing of the two tracks with the two people's motion before the merge that fits "
+        "this much better (summed distances) decides which is the target ...",
+    )
+    merge_window_s: float = Field(3.0, gt=0, description="... within this long of the merge")
     smooth_accel_noise_mps2: float = Field(1.0, gt=0, description="smoothed trajectory: random acceleration")
     smooth_measurement_noise_m: float = Field(0.08, gt=0, description="smoothed trajectory: position noise")
 

@@ -572,6 +572,48 @@ def test_someone_merged_with_the_lost_target_waits_for_the_own_track():
     assert states[-1].status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
 
 
+def test_a_track_that_slid_onto_a_passer_by_in_a_merge_hands_the_target_over_when_they_part():
+    """target.merge_*: the target stands; a passer-by walks behind them (hidden), turns, and walks through them
+    towards the sensor: the two are one cluster, then the passer-by hides the target, and the target's track,
+    taking what it sees, goes with the passer-by. When the target is seen again, the one of the two tracks that
+    fits the target's motion before the merge (standing) is the target. A passer-by who walks on behind the
+    target, the tracks parting the right way, moves nothing."""
+
+    def scene(turns: bool) -> list:
+        steps = []
+        for k in range(70):
+            target = (3.0, 0.0)
+            if k < 25 or not turns:
+                passer = (3.3, 2.0 - 0.1 * max(k - 5, 0))
+            else:
+                passer = (3.3 - 0.1 * (k - 25), 0.0)
+            if abs(passer[1]) < 0.4 and passer[0] > 3.2:
+                people = [obs(*target)]  # behind the target
+            elif passer[0] > 2.7:
+                people = [obs(*target), obs(*passer)] if passer[0] > 3.2 else [obs(0.5 * (3.0 + passer[0]), 0.0, 400)]
+            elif passer[0] > 2.0:
+                people = [obs(*passer)]  # in front: the target is hidden
+            else:
+                people = [obs(*target), obs(*passer)]
+            steps.append(people)
+        return steps
+
+    for merge_m, on_target in ((0.35, True), (0.0, False)):
+        states = _target_run(scene(turns=True), {"merge_m": merge_m})
+        at = [s.position_world_m[:2] for s in states[45:]]
+        assert all((np.linalg.norm(p - [3.0, 0.0]) < 0.3) == on_target for p in at), merge_m
+        assert all(s.target_id == 1 for s in states[45:])
+    from lopf.tracking.target import TargetManager
+
+    tr = Tracker(tracking_cfg())
+    tm = TargetManager(load_config(None, {}).target, None)
+    for k, people in enumerate(scene(turns=False)):
+        tracks = tr.step(int(k * 1e8), people, [])
+        state = tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4))
+        assert k < 3 or np.linalg.norm(state.position_world_m[:2] - [3.0, 0.0]) < 0.3, k
+    assert tm.merges >= 1 and tm.splits == 0 and tm.track_id == 1  # noticed, and the tracks parted right
+
+
 def test_reid_without_other_people_and_in_the_background():
     """With only the target's samples and the shipped negatives, the SVM tells the target from another person;
     training runs in a thread and its model is used only from activation_s on."""

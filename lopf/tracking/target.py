@@ -25,6 +25,13 @@ position alone (no model yet) it is taken only once the own track is gone: the t
 cluster, and the own track come back when they part. A recapture keeps the target's id: `target_id` is the id of
 the first track followed.
 
+When another person's track that took nothing stands within `merge_m` of the tracked target's (their clusters
+merged: a person walking through or right past the target), the tracks may part the wrong way: the target's
+track, taking what it sees, goes on with the one who hides the target. Both people's motion before the merge is
+carried on, and once that track, or one born since, stands `merge_apart_m` from the target's again, the pairing
+of the two tracks to the two motions that fits better by `merge_margin_m` (summed distances) decides which is the
+target. This is the tracks' own evidence, their positions and motion; the re-identifier is not asked.
+
 With `encounter_m` (off by default), someone who came that near the tracked target is weighed against the
 target's track once the two stand apart again, and the target moves to their track when the re-identifier clearly
 prefers it: clusters that merged can hand the tracks over the wrong way when they part. This consults the
@@ -32,6 +39,8 @@ re-identifier while the target is tracked, which the paper does not.
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -42,6 +51,7 @@ from lopf.types import TargetState, TargetStatus, Track, TrackState
 
 HIDE_WIDTH_M = 0.4  # a person this close to the line of sight to the target hides it ...
 HIDE_AHEAD_M = 0.3  # ... when at least this much nearer to the sensor
+NEAR_M = 1.0  # after a merge, a track this near to where one of the two people should be may be one of them
 
 
 def _hides(sensor_xy: np.ndarray, xy: np.ndarray, target_xy: np.ndarray) -> bool:
@@ -123,6 +133,9 @@ class TargetManager:
         self.verdicts: list[tuple[int, float]] = []  # this frame's re-identifier verdicts (track id, score)
         self._encounters: dict[int, list] = {}  # tracks that came near the target: id -> [since, own, theirs]
         self.corrections = 0  # times the target was moved to another track after an encounter
+        self._merge: dict | None = None  # another person's track merged with the target's: the split is checked
+        self.merges = 0  # times another person's track merged with the target's
+        self.splits = 0  # ... and the target was moved to the other track when they split
 
     def step(
         self, stamp_ns: int, records: list[TrackRecord], tracks: list[Track], T_world_sensor: np.ndarray
@@ -195,6 +208,8 @@ class TargetManager:
                 and np.linalg.norm(mine[1].position_m[:2] - centre) <= self._gate_radius(stamp_ns) + 0.5 * cfg.gate_m
             )
             if ok:
+                if cfg.merge_m > 0 and self._after_merge(stamp_ns, mine, by_id):
+                    return
                 if self.reid is not None and self.cfg.encounter_m > 0 and self._after_encounter(stamp_ns, mine, by_id):
                     return
                 self._update(stamp_ns, mine, by_id)
@@ -203,6 +218,7 @@ class TargetManager:
                 return
             self.status = TargetStatus.LOST
             self.lost_since_ns = stamp_ns
+            self._merge = None
             self._crowded = self._someone_near(by_id, mine, centre)
             if mine is not None and mine[0].state == TrackState.CONFIRMED:
                 self.others.add(self.track_id)  # the track went elsewhere: whoever it follows now is not the target
@@ -331,6 +347,70 @@ class TargetManager:
                 return True
         return False
 
+    def _after_merge(self, stamp_ns: int, mine, by_id: dict) -> bool:
+        """Another person's confirmed track that took no detection within `merge_m` of the target's, which took
+        one: their clusters merged, and the tracks may part the wrong way. Both people's motion before the merge is
+        carried on (the target's smoother and the other track's velocity, predicting only); once that track, or a
+        track born since, stands `merge_apart_m` from the target's, the two are matched to the two predictions, and
+        when the target's track fits the other person's and the other track the target's, by `merge_margin_m` in
+        the summed distances, the target moves to the other track. Returns whether it moved."""
+        cfg, here = self.cfg, mine[1].position_m[:2]
+        m = self._merge
+        if m is None:
+            if mine[0].detection is None:
+                return False
+            for r, t in by_id.values():
+                if (
+                    r.track_id != self.track_id
+                    and r.track_id in self.others
+                    and r.state in (TrackState.CONFIRMED, TrackState.LOST)
+                    and r.detection is None
+                    and np.linalg.norm(t.position_m[:2] - here) < cfg.merge_m
+                ):
+                    self._merge = {
+                        "since": stamp_ns,
+                        "last": stamp_ns,
+                        "other": r.track_id,
+                        "newest": max(by_id),
+                        "motion": copy.deepcopy(self.smoother),
+                        "theirs": (t.position_m[:2].copy(), np.asarray(t.velocity_mps, dtype=float).copy()),
+                    }
+                    self.merges += 1
+                    break
+            return False
+        elapsed = (stamp_ns - m["since"]) * 1e-9
+        if elapsed > cfg.merge_window_s:
+            self._merge = None
+            return False
+        m["motion"].predict((stamp_ns - m["last"]) * 1e-9)
+        m["last"] = stamp_ns
+        ours_at = m["motion"].position
+        theirs_at = m["theirs"][0] + m["theirs"][1] * elapsed
+        cands = [
+            (float(np.linalg.norm(t.position_m[:2] - ours_at) - np.linalg.norm(t.position_m[:2] - theirs_at)), r, t)
+            for r, t in by_id.values()
+            if (r.track_id == m["other"] or r.track_id > m["newest"])
+            and r.track_id != self.track_id
+            and r.state == TrackState.CONFIRMED
+            and r.detection is not None
+            and np.linalg.norm(t.position_m[:2] - here) >= cfg.merge_apart_m
+            and min(np.linalg.norm(t.position_m[:2] - ours_at), np.linalg.norm(t.position_m[:2] - theirs_at)) <= NEAR_M
+        ]
+        if not cands:
+            return False
+        fit, r, t = min(cands, key=lambda c: c[0])  # the candidate that fits the target's motion best
+        # summed distances: kept (own -> ours, theirs -> theirs) against swapped (own -> theirs, theirs -> ours)
+        gain = float(np.linalg.norm(here - ours_at) - np.linalg.norm(here - theirs_at)) - fit
+        if gain > cfg.merge_margin_m:
+            self.others.add(self.track_id)
+            self.others.discard(r.track_id)
+            self.splits += 1
+            self._recapture(stamp_ns, (r, t), by_id)
+            return True
+        if gain < -cfg.merge_margin_m:
+            self._merge = None  # the tracks parted the right way
+        return False
+
     def _someone_near(self, by_id: dict, mine, centre: np.ndarray) -> bool:
         """Whether a track other than the own one (in any state) is near the own track or the gate's centre."""
         sep = self.cfg.confident_separation_m
@@ -369,6 +449,7 @@ class TargetManager:
         self._refused = 0
         self._crowded = False
         self._encounters.pop(r.track_id, None)  # the others met lately are still weighed against it
+        self._merge = None
         self.recaptures += 1
         self.smoother.reset(t.position_m[:2])
         self._update(stamp_ns, rt, by_id, smooth=False)
