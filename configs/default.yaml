@@ -102,7 +102,7 @@ target:
   relaxed_after_s: 0.5  # ... on average over this long, is taken back too
   reid_reject: 2.0  # the target's own track coming back is refused this far below the threshold ...
   reid_reject_frames: 5  # ... and, refused this many frames running, is someone else
-  alone_return_s: 2.0  # the target's own track, back within this long with nobody else near it since it was lost, is taken back without the re-identifier (no one it could have swapped onto)
+  alone_return_s: 2.0  # the target's own track, back within this long with nobody else near it since it was lost, is taken back without the re-identifier (no one it could have swapped onto); so is a track born inside the gate up to 0.5 s before the loss or since (the target's track started anew: a person who turned on the spot)
   other_min_m: 0.5  # a confirmed track seen this far from the target's at least once, while it is tracked, is someone else (nearer: perhaps a second track on the target itself)
   confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target
   encounter_m: 0.0  # someone who comes this close to the tracked target may have swapped tracks with them ... (0, the default: never checked; the paper consults the re-identifier only while the target is lost, and this check consults it while the target is tracked, e.g. 0.5)

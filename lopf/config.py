@@ -264,7 +264,9 @@ class TargetConfig(Strict):
         2.0,
         ge=0,
         description="the target's own track, back within this long with nobody else near it since it was lost, is "
-        "taken back without the re-identifier (no one it could have swapped onto)",
+        "taken back without the re-identifier (no one it could have swapped onto); so is a track born inside the "
+        "gate up to 0.5 s before the loss or since (the target's track started anew: a person who turned on the "
+        "spot)",
     )
     other_min_m: float = Field(
         0.5,

@@ -614,6 +614,24 @@ def test_a_track_that_slid_onto_a_passer_by_in_a_merge_hands_the_target_over_whe
     assert tm.merges >= 1 and tm.splits == 0 and tm.track_id == 1  # noticed, and the tracks parted right
 
 
+def test_a_target_who_turns_on_the_spot_is_taken_back_on_the_track_that_took_them_up():
+    """The target walks across at 1.2 m/s and turns back at 1.4 m/s: the filter's prediction runs on, a new
+    track takes the person up, and the target's own track is lost. That track, born inside the gate about when
+    the target was lost, with nobody else near, is the target's track started anew: taken back at once, with the
+    target's id. With `target.alone_return_s` 0 the gate's centre, running on the other way, never holds it."""
+    steps, y = [], -1.5
+    for k in range(60):
+        y += 0.1 * (1.2 if k < 30 else -1.4)
+        steps.append([obs(2.5, y)])
+    states = _target_run(steps)
+    assert any(s.status == TargetStatus.LOST for s in states), "the target was never lost: nothing was tested"
+    lost = next(k for k, s in enumerate(states) if s.status == TargetStatus.LOST)
+    assert states[lost + 1].status == TargetStatus.REACQUIRED
+    for k in range(lost + 1, 60):
+        assert states[k].target_id == 1 and abs(states[k].position_world_m[1] - steps[k][0].xy[1]) < 0.3, k
+    assert _target_run(steps, {"alone_return_s": 0.0})[-1].status == TargetStatus.LOST
+
+
 def test_reid_without_other_people_and_in_the_background():
     """With only the target's samples and the shipped negatives, the SVM tells the target from another person;
     training runs in a thread and its model is used only from activation_s on."""

@@ -19,11 +19,13 @@ one on the target itself) are other people and taken only on a clear verdict; th
 coming back, is taken unless the re-identifier rejects it (`reid_reject`, `reid_reject_frames` frames running: a
 track can swap onto someone who passed close by); back within `alone_return_s` with no other track near it since
 the target was lost, it is taken without asking (far away, a person's clusters come and go, and the re-identifier,
-trained close up, does not know them). A track right beside the target when it was lost may have swapped with it:
-it is no longer surely someone else, unless it stands between the sensor and the target (it hid the target). By
-position alone (no model yet) it is taken only once the own track is gone: the two may have merged into one
-cluster, and the own track come back when they part. A recapture keeps the target's id: `target_id` is the id of
-the first track followed.
+trained close up, does not know them). So is, within that time, a track born inside the gate shortly before the
+loss or since, with nobody else near: the target's track started anew (a person who turns on the spot outruns the
+filter's prediction, and a new track takes them up). A track right beside the target when it was lost may have
+swapped with it: it is no longer surely someone else, unless it stands between the sensor and the target (it hid
+the target). By position alone (no model yet) it is taken only once the own track is gone: the two may have
+merged into one cluster, and the own track come back when they part. A recapture keeps the target's id:
+`target_id` is the id of the first track followed.
 
 When another person's track that took nothing stands within `merge_m` of the tracked target's (their clusters
 merged: a person walking through or right past the target), the tracks may part the wrong way: the target's
@@ -52,6 +54,7 @@ from lopf.types import TargetState, TargetStatus, Track, TrackState
 HIDE_WIDTH_M = 0.4  # a person this close to the line of sight to the target hides it ...
 HIDE_AHEAD_M = 0.3  # ... when at least this much nearer to the sensor
 NEAR_M = 1.0  # after a merge, a track this near to where one of the two people should be may be one of them
+RESTART_BEFORE_S = 0.5  # a track born this long before the target was lost, or later, may be its track started anew
 
 
 def _hides(sensor_xy: np.ndarray, xy: np.ndarray, target_xy: np.ndarray) -> bool:
@@ -128,7 +131,9 @@ class TargetManager:
         self.recaptures = 0
         self._scored: dict[int, list] = {}  # while lost: track id -> [scored since, [(stamp, verdict), ...]]
         self._refused = 0  # frames in a row the re-identifier refused the own track coming back
-        self._crowded = False  # while lost: another track has come near the own track or the gate's centre
+        self._near: set[int] = set()  # while lost: tracks that came near the own track or the gate's centre
+        self._born: dict[int, int] = {}  # tracks born inside the gate lately: id -> stamp
+        self._steady: set[int] = set()  # while lost: tracks of people apart from the target, seen every frame since
         self._suspects: set[int] = set()  # while lost: tracks beside the target when it was lost (maybe swapped)
         self.verdicts: list[tuple[int, float]] = []  # this frame's re-identifier verdicts (track id, score)
         self._encounters: dict[int, list] = {}  # tracks that came near the target: id -> [since, own, theirs]
@@ -148,6 +153,7 @@ class TargetManager:
             self._select(stamp_ns, by_id, T_world_sensor)
         else:
             self.smoother.predict(dt)
+            self._note_births(stamp_ns, by_id)
             if self.lost_since_ns is not None and (stamp_ns - self.lost_since_ns) * 1e-9 > self.cfg.coast_s:
                 self.smoother.stop()  # lost this long: where they went is anyone's guess; the gate grows instead
             self._follow(stamp_ns, by_id, T_world_sensor[:2, 3])
@@ -219,7 +225,17 @@ class TargetManager:
             self.status = TargetStatus.LOST
             self.lost_since_ns = stamp_ns
             self._merge = None
-            self._crowded = self._someone_near(by_id, mine, centre)
+            self._near = self._people_near(by_id, mine, centre)
+            here = centre if mine is None else mine[1].position_m[:2]
+            self._steady = {  # people tracked, and apart from the target, when it was lost
+                r.track_id
+                for r, t in by_id.values()
+                if r.track_id != self.track_id
+                and r.state == TrackState.CONFIRMED
+                and r.detection is not None
+                and min(np.linalg.norm(t.position_m[:2] - here), np.linalg.norm(t.position_m[:2] - centre))
+                >= cfg.other_min_m
+            }
             if mine is not None and mine[0].state == TrackState.CONFIRMED:
                 self.others.add(self.track_id)  # the track went elsewhere: whoever it follows now is not the target
             # a track right beside the target when it was lost may have swapped with it: not surely someone else;
@@ -237,7 +253,12 @@ class TargetManager:
             return
         # lost: the own track may come back by itself, inside the gate (unless it left for someone else)
         radius = self._gate_radius(stamp_ns)
-        self._crowded = self._crowded or self._someone_near(by_id, mine, centre)
+        self._near |= self._people_near(by_id, mine, centre)
+        self._steady = {
+            k
+            for k in self._steady
+            if k in by_id and by_id[k][0].state == TrackState.CONFIRMED and by_id[k][0].detection is not None
+        }
         if (
             mine is not None
             and self.track_id not in self.others
@@ -245,7 +266,7 @@ class TargetManager:
             and mine[0].detection is not None
         ):
             if np.linalg.norm(mine[1].position_m[:2] - centre) <= radius:
-                if not self._crowded and (stamp_ns - self.lost_since_ns) * 1e-9 <= cfg.alone_return_s:
+                if not self._near and (stamp_ns - self.lost_since_ns) * 1e-9 <= cfg.alone_return_s:
                     self._recapture(stamp_ns, mine, by_id)  # nobody it could have swapped onto
                     return
                 # a track may swap onto a person who passed close by: the re-identifier, when it has a model,
@@ -261,6 +282,9 @@ class TargetManager:
                     self.others.add(self.track_id)
         cands = [(r, t) for r, t in by_id.values() if r.state == TrackState.CONFIRMED and r.detection is not None]
         if not cands:
+            return
+        soon = (stamp_ns - self.lost_since_ns) * 1e-9 <= cfg.alone_return_s
+        if soon and self._restarted(stamp_ns, cands, by_id):
             return
         d = np.array([np.linalg.norm(t.position_m[:2] - centre) for _, t in cands])
         other = np.array([r.track_id in self.others for r, _ in cands])
@@ -411,16 +435,44 @@ class TargetManager:
             self._merge = None  # the tracks parted the right way
         return False
 
-    def _someone_near(self, by_id: dict, mine, centre: np.ndarray) -> bool:
-        """Whether a track other than the own one (in any state) is near the own track or the gate's centre."""
+    def _restarted(self, stamp_ns: int, cands: list, by_id: dict) -> bool:
+        """Soon after the target was lost, a track born about then inside the gate, with nobody else near the target
+        since (but people who stood apart from it when it was lost and have been seen every frame since, each on
+        their own track), is the target's track started anew (a person who turned on the spot outran the filter's
+        prediction, and a new track took them up): like the own track back alone, it is taken back without the
+        re-identifier (which has seen the person from one side only), even when it was counted among the others
+        (it stood too far from the target's lagging track). Returns whether it was."""
+        born_after = self.lost_since_ns - int(RESTART_BEFORE_S * 1e9)
+        for rt in cands:
+            r, t = rt
+            if (
+                r.track_id == self.track_id
+                or self._born.get(r.track_id, born_after - 1) < born_after
+                or not self._near - self._steady <= {r.track_id}
+            ):
+                continue
+            self._recapture(stamp_ns, rt, by_id)
+            return True
+        return False
+
+    def _note_births(self, stamp_ns: int, by_id: dict) -> None:
+        """Remember the tracks born this frame inside the target's gate (for `_restarted`), for a while."""
+        keep = int((self.cfg.alone_return_s + RESTART_BEFORE_S) * 1e9)
+        self._born = {k: v for k, v in self._born.items() if stamp_ns - v <= keep and k in by_id}
+        radius, centre = self._gate_radius(stamp_ns), self.smoother.position
+        for r, t in by_id.values():
+            if r.born_ns == stamp_ns and np.linalg.norm(t.position_m[:2] - centre) <= radius:
+                self._born[r.track_id] = stamp_ns
+
+    def _people_near(self, by_id: dict, mine, centre: np.ndarray) -> set[int]:
+        """The tracks other than the own one (in any state) near the own track or the gate's centre."""
         sep = self.cfg.confident_separation_m
         spots = [centre] if mine is None else [centre, mine[1].position_m[:2]]
-        return any(
-            np.linalg.norm(t.position_m[:2] - spot) < sep
+        return {
+            r.track_id
             for r, t in by_id.values()
-            if r.track_id != self.track_id
-            for spot in spots
-        )
+            if r.track_id != self.track_id and any(np.linalg.norm(t.position_m[:2] - spot) < sep for spot in spots)
+        }
 
     def _mean_verdicts(self, stamp_ns: int, cands: list, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each candidate's mean verdict over the last `relaxed_after_s`, and whether it has been scored, without a
@@ -447,7 +499,7 @@ class TargetManager:
         self.lost_since_ns = None
         self._scored = {}
         self._refused = 0
-        self._crowded = False
+        self._near = set()
         self._encounters.pop(r.track_id, None)  # the others met lately are still weighed against it
         self._merge = None
         self.recaptures += 1
