@@ -111,6 +111,7 @@ target:
   encounter_margin: 1.0  # ... move the target to the other track if its mean verdict is this much higher
   encounter_window_s: 3.0  # ... within this long of the encounter
   merge_m: 0.35  # another person's track that took nothing this close to the target's (their clusters merged) starts a check of the split ... (0: never checked)
+  merge_seen_m: 0.35  # ... and so does one that took a detection this close (two clusters side by side can be handed over crosswise too; 0: only tracks that took nothing)
   merge_apart_m: 0.6  # ... once that track, or one born since, stands this far apart ...
   merge_margin_m: 0.5  # ... the pairing of the two tracks with the two people's motion before the merge that fits this much better (summed distances) decides which is the target ...
   merge_window_s: 3.0  # ... within this long of the merge

@@ -298,6 +298,12 @@ class TargetConfig(Strict):
         description="another person's track that took nothing this close to the target's (their clusters merged) "
         "starts a check of the split ... (0: never checked)",
     )
+    merge_seen_m: float = Field(
+        0.35,
+        ge=0,
+        description="... and so does one that took a detection this close (two clusters side by side can be handed "
+        "over crosswise too; 0: only tracks that took nothing)",
+    )
     merge_apart_m: float = Field(
         0.6, gt=0, description="... once that track, or one born since, stands this far apart ..."
     )

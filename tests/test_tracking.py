@@ -614,6 +614,40 @@ def test_a_track_that_slid_onto_a_passer_by_in_a_merge_hands_the_target_over_whe
     assert tm.merges >= 1 and tm.splits == 0 and tm.track_id == 1  # noticed, and the tracks parted right
 
 
+def test_two_tracks_that_kept_their_clusters_and_parted_crosswise_hand_the_target_over():
+    """target.merge_seen_m: the target walks towards the sensor and stops as a crosser walks through them; both
+    tracks keep a cluster every frame, but part crosswise: the target's track goes on with the crosser, the
+    crosser's stands where the target stopped. Once they stand merge_apart_m apart, the pairing with the two
+    motions before they met (walking towards the sensor, walking across) hands the target to the crosser's old
+    track. When they part the right way, nothing moves."""
+    from lopf.tracking.target import TargetManager
+
+    def run(swapped: bool, seen_m: float) -> tuple[list, TargetManager]:
+        cfg = load_config(None, {"target": {"select": "id", "id": 1, "merge_seen_m": seen_m}}).target
+        tm = TargetManager(cfg, None)
+        out = []
+        for k in range(40):
+            target = (np.array([max(2.5 + 0.11 * (18 - k), 2.5), 0.0]), np.array([-1.1 if k < 18 else 0.0, 0.0]))
+            crosser = (np.array([2.5, -2.4 + 0.12 * k]), np.array([0.0, 1.2]))
+            one, two = (crosser, target) if swapped and k >= 20 else (target, crosser)
+            stamp = int(k * 1e8)
+            records, tracks = [], []
+            for tid, (xy, v) in ((1, one), (2, two)):
+                records.append(TrackRecord(tid, TrackState.CONFIRMED, 0, stamp, stamp, detection=det(*xy)))
+                tracks.append(Track(tid, TrackState.CONFIRMED, np.array([*xy, 0.9]), v))
+            state = tm.step(stamp, records, tracks, np.eye(4))
+            out.append(np.linalg.norm(state.position_world_m[:2] - target[0]))
+        return out, tm
+
+    errors, tm = run(swapped=True, seen_m=0.35)
+    assert tm.merges >= 1 and tm.splits == 1 and tm.track_id == 2 and tm.target_id == 1
+    assert max(errors[30:]) < 0.3, "the target was not handed back to the crosser's old track"
+    errors, _ = run(swapped=True, seen_m=0.0)
+    assert min(errors[30:]) > 0.5  # without the check it stays with the crosser
+    errors, tm = run(swapped=False, seen_m=0.35)
+    assert tm.merges >= 1 and tm.splits == 0 and tm.track_id == 1 and max(errors) < 0.3
+
+
 def test_a_target_who_turns_on_the_spot_is_taken_back_on_the_track_that_took_them_up():
     """The target walks across at 1.2 m/s and turns back at 1.4 m/s: the filter's prediction runs on, a new
     track takes the person up, and the target's own track is lost. That track, born inside the gate about when
@@ -630,6 +664,25 @@ def test_a_target_who_turns_on_the_spot_is_taken_back_on_the_track_that_took_the
     for k in range(lost + 1, 60):
         assert states[k].target_id == 1 and abs(states[k].position_world_m[1] - steps[k][0].xy[1]) < 0.3, k
     assert _target_run(steps, {"alone_return_s": 0.0})[-1].status == TargetStatus.LOST
+
+
+def test_someone_who_vanished_where_a_track_comes_back_is_not_taken_for_the_lost_target():
+    """The target stands 3 m ahead and is hidden from k = 20; a passer-by jogging past 1.4 m from them is hidden
+    at k = 22 and stops there, unseen. When they are seen again, 1 s later, their own track has coasted on, and
+    the target's lost track takes them up: it came back where someone else vanished, nearer to them than to the
+    target, so it is not taken back as the target alone (nor is a track born there). The target, seen again at
+    k = 50, is."""
+    steps = []
+    for k in range(70):
+        people = [obs(3.0, 0.0)] if k < 20 or k >= 50 else []
+        if k < 22 or k >= 32:
+            people.append(obs(1.9, min(-5.2 + 0.2 * k, -0.8)))
+        steps.append(people)
+    states = _target_run(steps)
+    assert any(s.status == TargetStatus.LOST for s in states[20:50]), "the target was never lost: nothing was tested"
+    for k, s in enumerate(states[3:], 3):
+        assert np.linalg.norm(s.position_world_m[:2] - [3.0, 0.0]) < 0.3, f"frame {k}: on the passer-by"
+    assert states[-1].status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
 
 
 def test_reid_without_other_people_and_in_the_background():

@@ -5,34 +5,37 @@ Selection (`target.select`): `auto` grabs the nearest confirmed person ahead (wi
 `grab_bearing_deg` of the sensor's x axis) as soon as one is there; `position` the confirmed person nearest to a
 point given in the first sensor frame (`--target-at X,Y`); `id` a track id (`--target-id N`).
 
-While tracking, the target's track must stay inside the gate: a circle of `gate_m` around the smoothed prediction
-of where the target is. When the track is lost, removed, or leaves the gate, the target is lost; the gate then
-grows with the time lost (`gate_growth_mps`, up to `max_gate_m`), its centre moving on with the target's last
-velocity for `coast_s`, then staying; a confirmed person inside it, the nearest, is
-taken back — if the re-identifier (consulted only now) says it is the target, or while the re-identifier has no
-model yet. A newcomer whose verdicts over the last `relaxed_after_s` average a little below the threshold
-(`reid_relax`) is taken when that average stands out from every other candidate's: people who come back show the
-side they never showed while followed. Past the gate's largest size, the whole scene is searched with the
-re-identifier alone (with no model yet, the search stays within the gate, by position). Tracks that were seen
-beside the target while it was tracked (at least `other_min_m` from it once: nearer, a track may be a second
-one on the target itself) are other people and taken only on a clear verdict; the target's own track,
-coming back, is taken unless the re-identifier rejects it (`reid_reject`, `reid_reject_frames` frames running: a
-track can swap onto someone who passed close by); back within `alone_return_s` with no other track near it since
-the target was lost, it is taken without asking (far away, a person's clusters come and go, and the re-identifier,
-trained close up, does not know them). So is, within that time, a track born inside the gate shortly before the
-loss or since, with nobody else near: the target's track started anew (a person who turns on the spot outruns the
-filter's prediction, and a new track takes them up). A track right beside the target when it was lost may have
-swapped with it: it is no longer surely someone else, unless it stands between the sensor and the target (it hid
-the target). By position alone (no model yet) it is taken only once the own track is gone: the two may have
-merged into one cluster, and the own track come back when they part. A recapture keeps the target's id:
-`target_id` is the id of the first track followed.
+While tracking, the target's track must stay inside the gate: a circle of `gate_m` around the smoothed prediction of
+where the target is. When the track is lost, removed, or leaves the gate, the target is lost; the gate then grows
+with the time lost (`gate_growth_mps`, up to `max_gate_m`), its centre moving on with the target's last velocity for
+`coast_s`, then staying; a confirmed person inside it, the nearest, is taken back — if the re-identifier (consulted
+only now) says it is the target, or while the re-identifier has no model yet. A newcomer whose verdicts over the
+last `relaxed_after_s` average a little below the threshold (`reid_relax`) is taken when that average stands out
+from every other candidate's: people who come back show the side they never showed while followed. Past the gate's
+largest size, the whole scene is searched with the re-identifier alone (with no model yet, the search stays within
+the gate, by position). Tracks that were seen beside the target while it was tracked (at least `other_min_m` from it
+once: nearer, a track may be a second one on the target itself) are other people and taken only on a clear verdict;
+the target's own track, coming back, is taken unless the re-identifier rejects it (`reid_reject`,
+`reid_reject_frames` frames running: a track can swap onto someone who passed close by); back within
+`alone_return_s` with no other track near it since the target was lost, it is taken without asking (far away, a
+person's clusters come and go, and the re-identifier, trained close up, does not know them). So is, within that
+time, a track born inside the gate shortly before the loss or since, with nobody else near: the target's track
+started anew (a person who turns on the spot outruns the filter's prediction, and a new track takes them up).
+Neither is taken so when it stands where someone else's track, lost or gone now, was last seen lately (within
+`confident_separation_m`, and nearer than the gate's centre): that person may be back on it, and the own track then
+counts among the others. A track right beside the target when it was lost may have swapped with it: it is no longer
+surely someone else, unless it stands between the sensor and the target (it hid the target). By position alone (no
+model yet) it is taken only once the own track is gone: the two may have merged into one cluster, and the own track
+come back when they part. A recapture keeps the target's id: `target_id` is the id of the first track followed.
 
 When another person's track that took nothing stands within `merge_m` of the tracked target's (their clusters
 merged: a person walking through or right past the target), the tracks may part the wrong way: the target's
 track, taking what it sees, goes on with the one who hides the target. Both people's motion before the merge is
 carried on, and once that track, or one born since, stands `merge_apart_m` from the target's again, the pairing
 of the two tracks to the two motions that fits better by `merge_margin_m` (summed distances) decides which is the
-target. This is the tracks' own evidence, their positions and motion; the re-identifier is not asked.
+target. This is the tracks' own evidence, their positions and motion; the re-identifier is not asked. A track
+that kept its cluster within `merge_seen_m` of the target's starts the same check: two clusters side by side can be
+handed over crosswise too.
 
 With `encounter_m` (off by default), someone who came that near the tracked target is weighed against the
 target's track once the two stand apart again, and the target moves to their track when the re-identifier clearly
@@ -133,6 +136,7 @@ class TargetManager:
         self._refused = 0  # frames in a row the re-identifier refused the own track coming back
         self._near: set[int] = set()  # while lost: tracks that came near the own track or the gate's centre
         self._born: dict[int, int] = {}  # tracks born inside the gate lately: id -> stamp
+        self._seen: dict[int, tuple[int, np.ndarray]] = {}  # every track's last detection lately: id -> (stamp, xy)
         self._steady: set[int] = set()  # while lost: tracks of people apart from the target, seen every frame since
         self._suspects: set[int] = set()  # while lost: tracks beside the target when it was lost (maybe swapped)
         self.verdicts: list[tuple[int, float]] = []  # this frame's re-identifier verdicts (track id, score)
@@ -214,7 +218,7 @@ class TargetManager:
                 and np.linalg.norm(mine[1].position_m[:2] - centre) <= self._gate_radius(stamp_ns) + 0.5 * cfg.gate_m
             )
             if ok:
-                if cfg.merge_m > 0 and self._after_merge(stamp_ns, mine, by_id):
+                if (cfg.merge_m > 0 or cfg.merge_seen_m > 0) and self._after_merge(stamp_ns, mine, by_id):
                     return
                 if self.reid is not None and self.cfg.encounter_m > 0 and self._after_encounter(stamp_ns, mine, by_id):
                     return
@@ -265,7 +269,10 @@ class TargetManager:
             and mine[0].state == TrackState.CONFIRMED
             and mine[0].detection is not None
         ):
-            if np.linalg.norm(mine[1].position_m[:2] - centre) <= radius:
+            inside = np.linalg.norm(mine[1].position_m[:2] - centre) <= radius
+            if inside and self._theirs(mine[1].position_m[:2], centre, by_id):
+                self.others.add(self.track_id)  # back where someone else vanished lately: it may have taken them up
+            elif inside:
                 if not self._near and (stamp_ns - self.lost_since_ns) * 1e-9 <= cfg.alone_return_s:
                     self._recapture(stamp_ns, mine, by_id)  # nobody it could have swapped onto
                     return
@@ -388,8 +395,8 @@ class TargetManager:
                     r.track_id != self.track_id
                     and r.track_id in self.others
                     and r.state in (TrackState.CONFIRMED, TrackState.LOST)
-                    and r.detection is None
-                    and np.linalg.norm(t.position_m[:2] - here) < cfg.merge_m
+                    and np.linalg.norm(t.position_m[:2] - here)
+                    < (cfg.merge_m if r.detection is None else cfg.merge_seen_m)
                 ):
                     self._merge = {
                         "since": stamp_ns,
@@ -456,13 +463,29 @@ class TargetManager:
         return False
 
     def _note_births(self, stamp_ns: int, by_id: dict) -> None:
-        """Remember the tracks born this frame inside the target's gate (for `_restarted`), for a while."""
+        """Remember the tracks born this frame inside the target's gate (for `_restarted`), for a while; not one
+        born where someone else's track was last seen lately (that person, back on a new track, may be it)."""
         keep = int((self.cfg.alone_return_s + RESTART_BEFORE_S) * 1e9)
         self._born = {k: v for k, v in self._born.items() if stamp_ns - v <= keep and k in by_id}
+        self._seen = {k: v for k, v in self._seen.items() if stamp_ns - v[0] <= keep}
         radius, centre = self._gate_radius(stamp_ns), self.smoother.position
         for r, t in by_id.values():
             if r.born_ns == stamp_ns and np.linalg.norm(t.position_m[:2] - centre) <= radius:
-                self._born[r.track_id] = stamp_ns
+                if not self._theirs(t.position_m[:2], centre, by_id):
+                    self._born[r.track_id] = stamp_ns
+        for r, t in by_id.values():
+            if r.detection is not None:
+                self._seen[r.track_id] = (stamp_ns, t.position_m[:2].copy())
+
+    def _theirs(self, xy: np.ndarray, centre: np.ndarray, by_id: dict) -> bool:
+        """Whether someone else's track (one of the others) was last seen lately nearer to `xy` than the gate's
+        centre is, and within `confident_separation_m`, and is lost or gone now: a track at `xy` may be that
+        person back."""
+        d = min(float(np.linalg.norm(xy - centre)), self.cfg.confident_separation_m)
+        return any(
+            k in self.others and (k not in by_id or by_id[k][0].state == TrackState.LOST) and np.linalg.norm(p - xy) < d
+            for k, (_, p) in self._seen.items()
+        )
 
     def _people_near(self, by_id: dict, mine, centre: np.ndarray) -> set[int]:
         """The tracks other than the own one (in any state) near the own track or the gate's centre."""
