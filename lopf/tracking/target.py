@@ -380,7 +380,8 @@ class TargetManager:
 
     def _after_merge(self, stamp_ns: int, mine, by_id: dict) -> bool:
         """Another person's track (confirmed, or coasting) that took no detection within `merge_m` of the target's,
-        which took one: their clusters merged, and the tracks may part the wrong way. Both people's motion before
+        which took one (or took one within `merge_seen_m`): their clusters merged, or stand side by side, and the
+        tracks may part the wrong way. Both people's motion before
         the merge is carried on (the target's smoother and the other track's velocity, predicting only); once that
         track, or a track born since, stands `merge_apart_m` from the target's, the two are matched to the two
         predictions, and when the target's track fits the other person's and the other track the target's, by
