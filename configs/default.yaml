@@ -23,6 +23,7 @@ outliers:
   neighbours: 3  # m: mean distance to the m nearest neighbours
   std_ratio: 1.0  # outlier when that mean exceeds mu + std_ratio sigma
   relative: true  # divide that mean by the scan's spacing at the point's range
+  max_range_m: 10.0  # farther points are all kept: there a person's rings hold a few points each, too few for the statistic, which took half of every body beyond 15 m (0: every point is tested, the paper)
 clustering:
   tolerance_m: 0.25  # Euclidean clustering: points closer than this connect
   tolerance_per_m: 0.04  # ... or closer than this times their range

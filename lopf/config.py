@@ -62,6 +62,12 @@ class OutlierConfig(Strict):
     neighbours: int = Field(3, ge=1, description="m: mean distance to the m nearest neighbours")
     std_ratio: float = Field(1.0, gt=0, description="outlier when that mean exceeds mu + std_ratio sigma")
     relative: bool = Field(True, description="divide that mean by the scan's spacing at the point's range")
+    max_range_m: float = Field(
+        10.0,
+        ge=0,
+        description="farther points are all kept: there a person's rings hold a few points each, too few for the "
+        "statistic, which took half of every body beyond 15 m (0: every point is tested, the paper)",
+    )
 
 
 class ClusterConfig(Strict):

@@ -67,6 +67,37 @@ def test_outlier_filter_keeps_surfaces_and_far_people():
     assert keep[len(xyz) :].mean() < 0.3
 
 
+def test_people_beyond_the_outlier_range_keep_every_point():
+    """Down a corridor, a person 16-18 m away has 13-18 points on two or three rings: the statistic would take a
+    third to a half of them (too few left for a cluster at 18 m); beyond `outliers.max_range_m` all are kept and
+    one cluster holds them. Lone points in the air out there make no cluster."""
+    for i, n_min in ((150, 15), (170, 13)):
+        frame, _ = sim_frame("corridor-range", seed=2, i=i)
+        pts = frame.points
+        person = pts["instance"] == 1
+        xyz = np.stack([pts["x"], pts["y"], pts["z"]], 1).astype(np.float64)
+        assert 15 < np.hypot(*xyz[person, :2].mean(0)) < 19 and person.sum() >= n_min
+        nb = ScanNeighbourhood(xyz, pts["ring"])
+        assert OutlierFilter().inliers(xyz, nb)[person].all()
+        assert OutlierFilter(max_range_m=0).inliers(xyz, nb)[person].mean() < 0.65
+        largest = {}
+        for max_range in (10.0, 0.0):
+            seg = Detector.from_config(LopfConfig(outliers={"max_range_m": max_range}), front_end_only=True).segment(
+                pts
+            )
+            lab = seg.frame_labels()[person]
+            largest[max_range] = np.bincount(lab[lab >= 0]).max() if (lab >= 0).any() else 0
+        assert largest[10.0] >= n_min and largest[0.0] < largest[10.0]
+    # lone points 12-20 m away, kept by the filter, form no cluster
+    az = RNG.uniform(-np.pi, np.pi, 40)
+    r = RNG.uniform(12, 20, 40)
+    lone = np.zeros(40, dtype=pts.dtype)
+    lone["x"], lone["y"], lone["z"] = r * np.cos(az), r * np.sin(az), RNG.uniform(-0.5, 1.0, 40)
+    lone["ring"] = RNG.integers(0, 16, 40)
+    seg = Detector.from_config(LopfConfig(), front_end_only=True).segment(np.concatenate([pts, lone]))
+    assert (seg.frame_labels()[len(pts) :] < 0).all()
+
+
 def test_scan_columns_are_atan2s_even_at_column_edges():
     """The scan's azimuth columns (a polynomial, atan2 near a column's edge) are those of float32 atan2, on points
     placed on the edges of every column and just either side, for the column counts of real sensors."""
