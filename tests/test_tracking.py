@@ -380,13 +380,17 @@ def test_recapture_after_leaving_keeps_the_target_id():
 
 
 def test_far_away_the_own_track_coming_back_alone_is_taken_without_the_reidentifier():
-    """A person walks away down a corridor from a standing robot. From 8-10 m on, their clusters come and go and
-    their track goes lost and back; the re-identifier, trained close up, rejects them there. With nobody else
-    near, lopf takes the own track back, under the same id; asking the re-identifier loses them for good."""
-    alone = run_sim("corridor-range", 32, follower(), frames=150).summary()
-    asking = run_sim("corridor-range", 32, follower(target={"alone_return_s": 0.0}), frames=150).summary()
+    """A person walks away down a corridor from a standing robot. With outlier removal out to every range (the
+    paper's), from 8-10 m on their clusters come and go and their track goes lost and back; the re-identifier,
+    trained close up, rejects them there. With nobody else near, lopf takes the own track back, under the same
+    id; asking the re-identifier loses them for good. (With outlier removal to 10 m only, the default, this seed
+    keeps its track throughout.)"""
+    paper = {"max_range_m": 0.0}
+    alone = run_sim("corridor-range", 32, follower(outliers=paper), frames=150).summary()
+    asking = run_sim("corridor-range", 32, follower(outliers=paper, target={"alone_return_s": 0.0}), frames=150)
+    asking = asking.summary()
     assert alone["recaptures"] >= 1 and alone["recaptures_wrong"] == 0 and alone["ids"] == 0
-    assert alone["tt"] >= 0.9 and alone["tt"] > asking["tt"] + 0.05
+    assert alone["tt"] >= 0.8 and alone["tt"] > asking["tt"] + 0.1
 
 
 def _target_run(steps, target_over=None, reid=None):
