@@ -329,7 +329,7 @@ class TargetConfig(Strict):
         "over crosswise too; 0: only tracks that took nothing)",
     )
     merge_apart_m: float = Field(
-        0.6, gt=0, description="... once that track, or one born since, stands this far apart ..."
+        0.5, gt=0, description="... once that track, or one born since, stands this far apart ..."
     )
     merge_margin_m: float = Field(
         0.5,
