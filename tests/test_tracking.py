@@ -390,7 +390,7 @@ def test_far_away_the_own_track_coming_back_alone_is_taken_without_the_reidentif
     asking = run_sim("corridor-range", 32, follower(outliers=paper, target={"alone_return_s": 0.0}), frames=150)
     asking = asking.summary()
     assert alone["recaptures"] >= 1 and alone["recaptures_wrong"] == 0 and alone["ids"] == 0
-    assert alone["tt"] >= 0.8 and alone["tt"] > asking["tt"] + 0.1
+    assert alone["tt"] >= 0.9 and alone["tt"] > asking["tt"] + 0.05
 
 
 def _target_run(steps, target_over=None, reid=None):
