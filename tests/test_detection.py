@@ -82,9 +82,8 @@ def test_people_beyond_the_outlier_range_keep_every_point():
         assert OutlierFilter(max_range_m=0).inliers(xyz, nb)[person].mean() < 0.65
         largest = {}
         for max_range in (10.0, 0.0):
-            seg = Detector.from_config(LopfConfig(outliers={"max_range_m": max_range}), front_end_only=True).segment(
-                pts
-            )
+            cfg = LopfConfig(outliers={"max_range_m": max_range})
+            seg = Detector.from_config(cfg, front_end_only=True).segment(pts)
             lab = seg.frame_labels()[person]
             largest[max_range] = np.bincount(lab[lab >= 0]).max() if (lab >= 0).any() else 0
         assert largest[10.0] >= n_min and largest[0.0] < largest[10.0]

@@ -49,5 +49,5 @@ class OutlierFilter:
             mu, sigma = v[ok].mean(), v[ok].std()
             keep = ok & (v <= mu + self.std_ratio * sigma)
         if self.max_range_m > 0:
-            keep |= nb.range2 > self.max_range_m**2
+            keep = keep | (nb.range2 > self.max_range_m**2)
         return keep
