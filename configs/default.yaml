@@ -103,6 +103,7 @@ target:
   relaxed_after_s: 0.5  # ... on average over this long, is taken back too
   reid_reject: 2.0  # the target's own track coming back is refused this far below the threshold ...
   reid_reject_frames: 5  # ... and, refused this many frames running, is someone else
+  reid_swap_margin: 1.0  # the own track coming back beside someone who passed close by while the target was lost is not taken while another track in the gate scores above the threshold and this much higher (the two may have swapped where they met); that track is taken instead, by the bar of the re-identifier's recapture (0: never)
   alone_return_s: 2.0  # the target's own track, back within this long with nobody else near it since it was lost, is taken back without the re-identifier (no one it could have swapped onto); so is a track born inside the gate up to 0.5 s before the loss or since (the target's track started anew: a person who turned on the spot)
   other_min_m: 0.5  # a confirmed track seen this far from the target's at least once, while it is tracked, is someone else (nearer: perhaps a second track on the target itself)
   confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target

@@ -266,6 +266,14 @@ class TargetConfig(Strict):
         2.0, ge=0, description="the target's own track coming back is refused this far below the threshold ..."
     )
     reid_reject_frames: int = Field(5, ge=1, description="... and, refused this many frames running, is someone else")
+    reid_swap_margin: float = Field(
+        1.0,
+        ge=0,
+        description="the own track coming back beside someone who passed close by while the target was lost is "
+        "not taken while another track in the gate scores above the threshold and this much higher (the two may "
+        "have swapped where they met); that track is taken instead, by the bar of the re-identifier's recapture "
+        "(0: never)",
+    )
     alone_return_s: float = Field(
         2.0,
         ge=0,

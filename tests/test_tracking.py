@@ -468,6 +468,21 @@ def test_a_track_right_on_the_target_is_not_taken_for_someone_else():
         assert tm.others == expected, min_m
 
 
+def _looking(rng, looks: dict, x: float, y: float, tall: bool, n: int = 300) -> Detection:
+    """A detection of one of two people who look apart: tall in light clothes, or short in dark ones."""
+    h, shade = (1.85, 70.0) if tall else (1.55, 8.0)
+    return Detection(
+        np.array([x, y, 0.9]),
+        np.array([0.35, 0.5, h]) + rng.normal(0, 0.02, 3),
+        0.0,
+        0.95,
+        n,
+        features=np.r_[n, np.hypot(x, y), looks[tall] + rng.normal(0, 0.005, N_SHAPE)],
+        top_m=h + rng.normal(0, 0.02),
+        intensity_profile=np.array([shade, shade]) + rng.normal(0, 2, 2),
+    )
+
+
 def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
     """target.encounter_*: the target (tall, light clothes) and a passer-by (short, dark) walk into each other,
     are one cluster for half a second, and both turn back: the target's track, going on as it was, takes the
@@ -480,18 +495,7 @@ def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
     looks = {True: rng.uniform(0, 0.05, N_SHAPE), False: rng.uniform(0, 0.05, N_SHAPE)}  # two shapes
 
     def person(x: float, y: float, tall: bool, n: int = 300) -> Observation:
-        h, shade = (1.85, 70.0) if tall else (1.55, 8.0)
-        d = Detection(
-            np.array([x, y, 0.9]),
-            np.array([0.35, 0.5, h]) + rng.normal(0, 0.02, 3),
-            0.0,
-            0.95,
-            n,
-            features=np.r_[n, np.hypot(x, y), looks[tall] + rng.normal(0, 0.005, N_SHAPE)],
-            top_m=h + rng.normal(0, 0.02),
-            intensity_profile=np.array([shade, shade]) + rng.normal(0, 2, 2),
-        )
-        return Observation(np.array([x, y]), 0.9, d)
+        return Observation(np.array([x, y]), 0.9, _looking(rng, looks, x, y, tall, n))
 
     steps = []
     for k in range(110):
@@ -509,7 +513,7 @@ def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
         cfg = load_config(
             None,
             {
-                "target": {"encounter_m": encounter_m},
+                "target": {"encounter_m": encounter_m, "reid_swap_margin": 0.0},  # the check alone
                 "reid": {"background": False, "activation_s": 0.0, "min_positive": 10},
             },
         )
@@ -535,6 +539,63 @@ def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
         assert abs(states[k].position_world_m[1] - target_y(k)) < 0.3, f"frame {k}: following the passer-by"
     states, tm = run(0.0)
     assert abs(states[-1].position_world_m[1] - target_y(109)) > 1.0, "no swap: nothing was tested"
+
+
+def test_the_own_track_back_on_a_passer_by_is_refused_for_the_one_the_reidentifier_knows():
+    """target.reid_swap_margin: a passer-by (short, dark) walks up to the standing target (tall, light); for half a
+    second the two are one cluster, which the passer-by's track takes, and the target's track coasts, lost. When
+    they part, the two tracks come back crosswise: the target's own track on the passer-by, who walks back, and
+    the passer-by's on the target. The re-identifier scores the target's own track low and the other high: the
+    target goes with the other track and keeps its id. With the margin 0 lopf takes the own track back and
+    follows the passer-by."""
+    from lopf.tracking.target import TargetManager
+
+    rng = np.random.default_rng(5)
+    looks = {True: rng.uniform(0, 0.05, N_SHAPE), False: rng.uniform(0, 0.05, N_SHAPE)}
+
+    def run(margin: float) -> tuple[list, TargetManager]:
+        cfg = load_config(
+            None,
+            {
+                "target": {"select": "id", "id": 1, "reid_swap_margin": margin},
+                "reid": {"background": False, "activation_s": 0.0, "min_positive": 10},
+            },
+        )
+        reid = Reidentifier(cfg.reid)
+        tm = TargetManager(cfg.target, reid)
+        out = []
+        try:
+            for k in range(100):
+                stamp = int(k * 1e8)
+                py = 3.0 - 0.1 * max(k - 50, 0) if k < 78 else 0.2 + 0.1 * (k - 78)  # walks up to 0.2 m, back
+                target = (np.array([3.0, 0.0]), True)
+                passer = (np.array([3.0, py]), False)
+                if 72 <= k < 78:  # one cluster for both, taken by the passer-by's track
+                    mid = np.array([3.0, 0.5 * py])
+                    rows = [(1, TrackState.LOST, target[0], None), (2, TrackState.CONFIRMED, mid, (mid, False))]
+                elif k >= 78:  # crosswise
+                    rows = [(1, TrackState.CONFIRMED, passer[0], passer), (2, TrackState.CONFIRMED, target[0], target)]
+                else:
+                    rows = [(1, TrackState.CONFIRMED, target[0], target), (2, TrackState.CONFIRMED, passer[0], passer)]
+                records, tracks = [], []
+                for tid, state, xy, seen in rows:
+                    d = None if seen is None else _looking(rng, looks, *seen[0], seen[1])
+                    records.append(TrackRecord(tid, state, 0, stamp, stamp, detection=d))
+                    tracks.append(Track(tid, state, np.array([*xy, 0.9]), np.zeros(2)))
+                out.append(tm.step(stamp, records, tracks, np.eye(4)))
+            assert reid.ready
+        finally:
+            reid.close()
+        return out, tm
+
+    states, tm = run(1.0)
+    assert any(s.status == TargetStatus.LOST for s in states), "the target was never lost: nothing was tested"
+    assert tm.swaps_undone == 1 and tm.track_id == 2
+    for k in range(80, 100):
+        assert states[k].target_id == 1
+        assert np.linalg.norm(states[k].position_world_m[:2] - [3.0, 0.0]) < 0.3, f"frame {k}: the passer-by"
+    states, tm = run(0.0)
+    assert tm.swaps_undone == 0 and np.linalg.norm(states[-1].position_world_m[:2] - [3.0, 0.0]) > 1.0
 
 
 def test_someone_who_hides_the_lost_target_is_not_taken_for_it():
