@@ -279,21 +279,21 @@ class TargetManager:
                     return
                 # a track may swap onto a person who passed close by: the re-identifier, when it has a model,
                 # must not reject the one it comes back with
-                score = self.reid.scores([mine[0].detection])[0] if self.reid is not None and self.reid.ready else None
-                rival = None if score is None else self._rival(by_id, centre, radius, float(score))
-                if rival is not None and (
-                    rival[0][0].track_id not in self.others or rival[1] > cfg.reid_threshold + cfg.reid_other_margin
-                ):  # the two tracks swapped where they met: the target goes with the other
-                    self.others.add(self.track_id)
-                    self.swaps_undone += 1
-                    self._recapture(stamp_ns, rival[0], by_id)
+                if self.reid is None or not self.reid.ready:
+                    self._recapture(stamp_ns, mine, by_id)
                     return
-                if rival is None and (score is None or score > cfg.reid_threshold - cfg.reid_reject):
+                score, rival, rival_score = self._judge_return(mine, by_id, centre, radius)
+                if rival is not None:
+                    if rival[0].track_id not in self.others or rival_score > cfg.reid_threshold + cfg.reid_other_margin:
+                        # the two tracks swapped where they met: the target goes with the other
+                        self.others.add(self.track_id)
+                        self.swaps_undone += 1
+                        self._recapture(stamp_ns, rival, by_id)
+                        return
+                elif score > cfg.reid_threshold - cfg.reid_reject:
                     self._recapture(stamp_ns, mine, by_id)
                     return
                 # not now; a partial view may score low: only a run of refusals makes it someone else
-                if rival is None:
-                    self.verdicts = [(self.track_id, float(score))]
                 self._refused += 1
                 if self._refused >= cfg.reid_reject_frames:
                     self.others.add(self.track_id)
@@ -343,32 +343,32 @@ class TargetManager:
             if inside.any():
                 self._recapture(stamp_ns, cands[int(np.argmin(np.where(inside, d, np.inf)))], by_id)
 
-    def _rival(self, by_id: dict, centre: np.ndarray, radius: float, own: float):
-        """The own track came back beside someone who passed close by while the target was lost: of the other
-        tracks inside the gate, the one the re-identifier scores highest, with its score, when it clears the
-        threshold and beats the own track's verdict by `reid_swap_margin` (the two tracks may have swapped where
-        their clusters merged: the own track is not taken back while it stands); else None."""
+    def _judge_return(self, mine, by_id: dict, centre: np.ndarray, radius: float) -> tuple:
+        """The own track came back beside someone who passed close by while the target was lost: the
+        re-identifier's verdict on it, and (with `reid_swap_margin`) of the other tracks inside the gate the one it
+        scores highest, with its score, when that clears the threshold and beats the own track's verdict by the
+        margin (the two tracks may have swapped where their clusters merged: the own track is not taken back while
+        it stands). Returns (own score, rival or None, rival's score or nan)."""
         cfg = self.cfg
-        if cfg.reid_swap_margin <= 0:
-            return None
-        rivals = [
-            (r, t)
-            for r, t in by_id.values()
-            if r.track_id != self.track_id
-            and r.state == TrackState.CONFIRMED
-            and r.detection is not None
-            and np.linalg.norm(t.position_m[:2] - centre) <= radius
-        ]
-        if not rivals:
-            return None
-        scores = self.reid.scores([r.detection for r, _ in rivals])
-        self.verdicts = [(self.track_id, own)] + [
-            (r.track_id, float(s)) for (r, _), s in zip(rivals, scores, strict=True)
-        ]
-        i = int(np.argmax(scores))
-        if scores[i] > cfg.reid_threshold and scores[i] - own >= cfg.reid_swap_margin:
-            return rivals[i], float(scores[i])
-        return None
+        rivals = []
+        if cfg.reid_swap_margin > 0:
+            rivals = [
+                (r, t)
+                for r, t in by_id.values()
+                if r.track_id != self.track_id
+                and r.state == TrackState.CONFIRMED
+                and r.detection is not None
+                and np.linalg.norm(t.position_m[:2] - centre) <= radius
+            ]
+        scores = self.reid.scores([mine[0].detection] + [r.detection for r, _ in rivals])
+        self.verdicts = [(r.track_id, float(s)) for (r, _), s in zip([mine, *rivals], scores, strict=True)]
+        own = float(scores[0])
+        if rivals:
+            i = int(np.argmax(scores[1:]))
+            best = float(scores[1 + i])
+            if best > cfg.reid_threshold and best - own >= cfg.reid_swap_margin:
+                return own, rivals[i], best
+        return own, None, float("nan")
 
     def _after_encounter(self, stamp_ns: int, mine, by_id: dict) -> bool:
         """Someone who came within `encounter_m` of the target (their clusters may have merged, and the tracks
