@@ -54,6 +54,7 @@ odometry:
   deskew: true  # kiss_icp: undo the motion within a sweep (needs per-point times)
   ground: keep  # kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open uneven ground, they pull the estimate sideways)
   drop_people: false  # kiss_icp: leave the points of the people the detector found out of the registration (they move, and a person close by is a large share of a scan; off: on the simulated suite it did not help)
+  level: true  # kiss_icp: level each part of a sweep by the ground under it before registering (a legged robot's roll and pitch change by degrees within a sweep, which registration cannot follow)
   min_points: 300  # kiss_icp: a frame with fewer points is a failed frame
   max_jump_m: 2.0  # kiss_icp: a frame whose pose is this far from the motion so far is a failed frame (a gross check: KISS-ICP's single-frame steps are noisy by up to 0.3 m, and a restart keeps its error)
   max_speed_mps: 10.0  # kiss_icp: a frame whose pose moved faster than this from the last one is a failed frame (no robot can; without it, accepted jumps add up, each within max_jump_m of the motion so far)

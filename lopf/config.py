@@ -142,6 +142,11 @@ class OdometryConfig(Strict):
         description="kiss_icp: leave the points of the people the detector found out of the registration (they "
         "move, and a person close by is a large share of a scan; off: on the simulated suite it did not help)",
     )
+    level: bool = Field(
+        True,
+        description="kiss_icp: level each part of a sweep by the ground under it before registering (a legged "
+        "robot's roll and pitch change by degrees within a sweep, which registration cannot follow)",
+    )
     min_points: int = Field(300, ge=10, description="kiss_icp: a frame with fewer points is a failed frame")
     max_jump_m: float = Field(
         2.0,

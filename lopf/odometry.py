@@ -12,6 +12,11 @@ in the world however the robot moves.
 With `odometry.ground: drop`, KISS-ICP registers only the points the detector does not call ground: on open,
 uneven ground outdoors the ground pulls its estimate sideways (`scripts/odometry_error.py`).
 
+With `odometry.level` (on by default) each sweep is levelled by its ground before it is registered, part by part
+in time: a legged robot rolls and pitches by degrees within one sweep, which bends it, and KISS-ICP, undoing a
+constant motion over the sweep, lost its way (`vibration`: 2.75 → 0.19 m RMS over 150 frames). The world frame's
+z axis is then the ground's normal at the first frame, not the first sensor frame's z.
+
 When KISS-ICP fails on a frame (an exception, too few points, a step far from the motion so far, or a motion
 faster than any robot makes: `max_speed_mps`, `max_turn_radps`) the pose is extrapolated from the last motion
 instead, the failure is counted and logged once. Without the bound on speed, registrations each within
@@ -27,13 +32,17 @@ import logging
 from pathlib import Path
 
 import numpy as np
+from numba import njit
 
 from lopf.errors import ConfigError, LopfError
 from lopf.types import Frame
 
 log = logging.getLogger(__name__)
 
-SHARED = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<f4")])  # a frame handed to the odometry process
+SHARED = np.dtype(  # a frame handed to the odometry process
+    [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<f4"), ("keep", "u1"), ("ground", "u1")]
+)
+LEVELLED = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<f4")])  # a sweep levelled by its ground
 
 
 class Odometry:
@@ -96,7 +105,7 @@ class Odometry:
         keep = ~ground if self.cfg.ground == "drop" and ground is not None else None
         if self.cfg.drop_people and people is not None and people.any():
             keep = ~people if keep is None else keep & ~people
-        return self._reg.pose(frame, keep)
+        return self._reg.pose(frame, keep, ground)
 
     def _from_file(self, frame: Frame) -> np.ndarray:
         stamps, poses = self._poses
@@ -108,6 +117,137 @@ class Odometry:
             return poses[frame.index]
         i = int(np.argmin(np.abs(stamps - frame.stamp_ns * 1e-9)))
         return poses[i]
+
+
+LEVEL_PARTS = 12  # a sweep is levelled in this many parts by time (a VLP-16 at 10 Hz: 8 ms, 30° of azimuth each)
+LEVEL_RANGE_M = 20.0  # a part's ground is fitted on ground points within this range ...
+LEVEL_MIN_POINTS = 60  # ... at least this many
+LEVEL_MIN_SPREAD_M = 0.5  # ... spread this far across (the lowest ring on a wall is a line, not a plane)
+LEVEL_MAX_TILT_DEG = 10.0  # a part's ground tilted more than this from the whole sweep's is not believed
+LEVEL_MIN_SHARE = 0.5  # a sweep is levelled only when at least this share of its parts have a ground of their own
+
+
+def level_sweep(points: np.ndarray, ground: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The sweep levelled by its ground, part by part: a legged robot rolls and pitches by degrees within one
+    sweep (a trot at 2-3 Hz), which bends the sweep; KISS-ICP, undoing a constant motion over it, cannot follow
+    and loses its way (`vibration`). Each part of the sweep by time (`LEVEL_PARTS`) gets the plane of the ground
+    points (`ground`, the detector's) in it, refined on the points near that plane, and is turned so that its
+    plane is level and moved so that it lies at the whole sweep's height; a part without a trustworthy plane takes
+    the whole sweep's. Returns (x, y, z, t of the levelled points, in the order given; `L`, the transform of the
+    sweep's first part into the levelled frame: T_world_sensor = T_world_levelled @ L), or None when the sweep is
+    not to be levelled (it is registered as it is): without per-point times, or without ground all round (fewer
+    than `LEVEL_MIN_SHARE` of the parts have a plane of their own that agrees with the whole sweep's; in a
+    corridor the detector's "ground" can be the walls' lowest rings, whose plane is no floor)."""
+    x, y, z = (np.ascontiguousarray(points[c], dtype=np.float64) for c in "xyz")
+    if "t" not in points.dtype.names or not len(x):
+        return None
+    t = points["t"].astype(np.float64)
+    lo, span = float(np.nanmin(t)), float(np.nanmax(t) - np.nanmin(t))
+    if not span > 0:
+        return None
+    parts = np.clip(np.nan_to_num((t - lo) / span * LEVEL_PARTS).astype(np.int64), 0, LEVEL_PARTS - 1)
+    n_parts = LEVEL_PARTS
+    R, dz = np.empty((n_parts, 3, 3)), np.empty(n_parts)
+    out = np.zeros(len(x), LEVELLED)
+    ok = _level(
+        x, y, z, parts, np.ascontiguousarray(ground, dtype=np.bool_), n_parts, LEVEL_RANGE_M, LEVEL_MIN_POINTS,
+        LEVEL_MIN_SPREAD_M, float(np.cos(np.radians(LEVEL_MAX_TILT_DEG))), LEVEL_MIN_SHARE, R, dz,
+        out["x"], out["y"], out["z"],
+    )  # fmt: skip
+    if not ok:
+        return None
+    out["t"] = points["t"]
+    L = np.eye(4)
+    L[:3, :3], L[2, 3] = R[0], dz[0]
+    return out, L
+
+
+@njit(cache=True)
+def _level(x, y, z, parts, ground, n_parts, max_range, min_points, min_spread, min_cos, min_share, R, dz, ox, oy, oz):
+    """level_sweep's work: the planes part by part (moments of the ground points near the sensor, then twice of
+    those near each part's plane), the rotations `R` and shifts `dz` that level them, and the points levelled
+    (ox, oy, oz). False when the whole sweep has no plane to level by, or fewer than `min_share` of its parts have
+    one of their own that agrees with it."""
+    S0 = np.zeros(n_parts)
+    S1 = np.zeros((n_parts, 3))
+    S2 = np.zeros((n_parts, 3, 3))
+    normal = np.zeros((n_parts, 3))
+    offset = np.zeros(n_parts)
+    have = np.zeros(n_parts, dtype=np.bool_)
+    for rnd in range(3):  # the ground points, then twice the points near each part's plane
+        S0[:], S1[:], S2[:] = 0.0, 0.0, 0.0
+        for i in range(len(x)):
+            r = np.hypot(x[i], y[i])
+            if not r < max_range or not np.isfinite(z[i]):
+                continue
+            k = parts[i]
+            if rnd == 0:
+                if not ground[i]:
+                    continue
+            elif not have[k] or abs(normal[k, 0] * x[i] + normal[k, 1] * y[i] + normal[k, 2] * z[i] + offset[k]) >= (
+                0.08 + 0.01 * r
+            ):
+                continue
+            p = (x[i], y[i], z[i])
+            S0[k] += 1.0
+            for a in range(3):
+                S1[k, a] += p[a]
+                for b in range(3):
+                    S2[k, a, b] += p[a] * p[b]
+        if rnd == 0:  # the whole sweep's plane first
+            n, d, good = _plane(S0.sum(), S1.sum(axis=0), S2.sum(axis=0), min_points, min_spread)
+            if not good:
+                return False
+            whole_n, whole_d = n, d
+        for k in range(n_parts):
+            n, d, good = _plane(S0[k], S1[k], S2[k], min_points, min_spread)
+            if good:
+                normal[k], offset[k], have[k] = n, d, True
+    agree = 0
+    for k in range(n_parts):
+        agree += have[k] and normal[k] @ whole_n >= min_cos
+    if agree < min_share * n_parts:  # no ground all round: walls' lowest rings, a blend of them, not a floor
+        return False
+    for k in range(n_parts):
+        n, d = (normal[k], offset[k]) if have[k] and normal[k] @ whole_n >= min_cos else (whole_n, whole_d)
+        R[k] = _rotation_to_z(n)
+        dz[k] = d - whole_d  # turned level, the plane is z = -d; moved to the whole sweep's height
+    for i in range(len(x)):
+        k = parts[i]
+        ox[i] = R[k, 0, 0] * x[i] + R[k, 0, 1] * y[i] + R[k, 0, 2] * z[i]
+        oy[i] = R[k, 1, 0] * x[i] + R[k, 1, 1] * y[i] + R[k, 1, 2] * z[i]
+        oz[i] = R[k, 2, 0] * x[i] + R[k, 2, 1] * y[i] + R[k, 2, 2] * z[i] + dz[k]
+    return True
+
+
+@njit(cache=True)
+def _plane(s0, s1, s2, min_points, min_spread):
+    """The least-squares plane (n up, d: n · p + d = 0) from the moments of points, and whether they span one
+    (enough points, spread at least min_spread across: the lowest ring on a wall is a line, not a plane)."""
+    n = np.array([0.0, 0.0, 1.0])
+    if s0 < min_points:
+        return n, 0.0, False
+    c = s1 / s0
+    w, v = np.linalg.eigh(s2 / s0 - np.outer(c, c))
+    if np.sqrt(max(w[1], 0.0)) < min_spread:
+        return n, 0.0, False
+    n = v[:, 0].copy()
+    if n[2] < 0:
+        n = -n
+    return n, -(n @ c), True
+
+
+@njit(cache=True)
+def _rotation_to_z(n):
+    """The smallest rotation that takes the unit vector n to +z (Rodrigues' formula)."""
+    axis = np.array([n[1], -n[0], 0.0])  # n × z
+    s = np.sqrt(axis @ axis)
+    if s < 1e-12:
+        return np.eye(3)
+    k = axis / s
+    angle = np.arctan2(s, n[2])
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
 
 
 def registration_input(
@@ -164,9 +304,19 @@ class Registration:
         c.registration.max_num_threads = 1
         return KissICP(c)
 
-    def pose(self, frame: Frame, keep: np.ndarray | None = None) -> np.ndarray:
-        """The pose of the frame, registering its points (those in `keep`, when given)."""
-        return self.register(*registration_input(frame.points, self.cfg.deskew, keep), frame.stamp_ns, frame.index)
+    def pose(self, frame: Frame, keep: np.ndarray | None = None, ground: np.ndarray | None = None) -> np.ndarray:
+        """The pose of the frame, registering its points (those in `keep`, when given), levelled by the ground
+        (`ground`: which points the detector calls ground) with `odometry.level`."""
+        return self.register_points(frame.points, frame.stamp_ns, frame.index, keep, ground)
+
+    def register_points(
+        self, points: np.ndarray, stamp_ns: int, index: int, keep: np.ndarray | None, ground: np.ndarray | None
+    ) -> np.ndarray:
+        levelled = level_sweep(points, ground) if self.cfg.level and ground is not None else None
+        if levelled is None:
+            return self.register(*registration_input(points, self.cfg.deskew, keep), stamp_ns, index)
+        points, L = levelled  # the levelled sweep's pose is registered; the sensor stood tilted by L in it
+        return self.register(*registration_input(points, self.cfg.deskew, keep), stamp_ns, index) @ L
 
     def register(self, xyz: np.ndarray, stamps: np.ndarray, stamp_ns: int, index: int) -> np.ndarray:
         if self.last_ns is not None and stamp_ns <= self.last_ns:
@@ -282,23 +432,24 @@ class BackgroundRegistration:
             log.warning("%s; registering in the frame loop from now on", err)
             self.inline = Registration(self.cfg, last)
 
-    def _share(self, points: np.ndarray, keep: np.ndarray | None = None) -> tuple[str, int, bool]:
-        """Copy x, y, z, t (of the points in `keep`, when given) into the shared buffer (grown when too small): (its
-        name, points, whether t is real)."""
+    def _share(
+        self, points: np.ndarray, keep: np.ndarray | None = None, ground: np.ndarray | None = None
+    ) -> tuple[str, int, bool, bool, bool]:
+        """Copy x, y, z, t and the flags `keep` and `ground` into the shared buffer (grown when too small): (its
+        name, points, whether t is real, whether keep and ground were given)."""
         from multiprocessing import shared_memory
 
-        n = len(points) if keep is None else int(np.count_nonzero(keep))
+        n = len(points)
         if self._shm is None or self._shm.size < n * SHARED.itemsize:
             self._free()
             self._shm = shared_memory.SharedMemory(create=True, size=max(n, 1 << 17) * 2 * SHARED.itemsize)
         buf = np.ndarray(n, SHARED, buffer=self._shm.buf)
         has_t = "t" in points.dtype.names
         for name in ("x", "y", "z", "t"):
-            if name == "t" and not has_t:
-                buf[name] = 0.0
-            else:
-                buf[name] = points[name] if keep is None else points[name][keep]
-        return self._shm.name, n, has_t
+            buf[name] = points[name] if name != "t" or has_t else 0.0
+        buf["keep"] = True if keep is None else keep
+        buf["ground"] = False if ground is None else ground
+        return self._shm.name, n, has_t, keep is not None, ground is not None
 
     def _free(self) -> None:
         if self._shm is not None:
@@ -311,19 +462,19 @@ class BackgroundRegistration:
         if self.inline is None and self._busy and self._conn.poll(timeout_s):
             self._collect()
 
-    def pose(self, frame: Frame, keep: np.ndarray | None = None) -> np.ndarray:
+    def pose(self, frame: Frame, keep: np.ndarray | None = None, ground: np.ndarray | None = None) -> np.ndarray:
         if self.inline is None:
             self._collect(frame.stamp_ns)
         if self.inline is None and not self._proc.is_alive() and not self._conn.poll():
             self._restart(frame.stamp_ns)
         if self.inline is not None:
-            return self.inline.pose(frame, keep)
+            return self.inline.pose(frame, keep, ground)
         if self._last_ns is None or frame.stamp_ns > self._last_ns:
             self._last_ns = frame.stamp_ns
             if self._busy:
                 self.skipped += 1
             else:
-                self._pending = (frame, keep)
+                self._pending = (frame, keep, ground)
                 if not self.defer:
                     self.hand_over()
         return self.predict(frame.stamp_ns)
@@ -335,9 +486,9 @@ class BackgroundRegistration:
         pending, self._pending = self._pending, None
         if pending is None or self.inline is not None:
             return
-        frame, keep = pending
+        frame, keep, ground = pending
         try:
-            self._conn.send((*self._share(frame.points, keep), frame.stamp_ns, frame.index))
+            self._conn.send((*self._share(frame.points, keep, ground), frame.stamp_ns, frame.index))
             self._busy = True
         except (BrokenPipeError, OSError):
             self._restart()
@@ -386,13 +537,16 @@ def _registration_child(conn, cfg: dict, start) -> None:
                 return
             if msg is None:
                 return
-            name, n, has_t, stamp_ns, index = msg
+            name, n, has_t, has_keep, has_ground, stamp_ns, index = msg
             if shm is None or shm.name != name:
                 if shm is not None:
                     shm.close()
                 shm = shared_memory.SharedMemory(name=name)  # the parent's (its resource tracker too)
-            points = np.ndarray(n, SHARED, buffer=shm.buf).copy()
-            pose = reg.register(*registration_input(points, reg.cfg.deskew and has_t), stamp_ns, index)
+            shared = np.ndarray(n, SHARED, buffer=shm.buf).copy()
+            keep = shared["keep"].astype(bool) if has_keep else None
+            ground = shared["ground"].astype(bool) if has_ground else None
+            points = shared[["x", "y", "z", "t"]] if has_t else shared[["x", "y", "z"]]
+            pose = reg.register_points(points, stamp_ns, index, keep, ground)
             conn.send((stamp_ns, pose, reg.failures))
     finally:
         if shm is not None:

@@ -1,9 +1,10 @@
 """KISS-ICP against the simulator's poses: the xy error of the sensor's position (RMS, max, at the end) over a
 scenario, registering all points, only those the detector does not call ground, or those plus a thinned share
-of the ground. Prints markdown (or --json).
+of the ground; each sweep levelled by its ground first (`odometry.level`; --no-level: as it is). Prints markdown
+(or --json).
 
     python scripts/odometry_error.py [--scenarios campus-follow,cluttered-3,vibration] [--seeds 2000] [--frames 150]
-        [--no-deskew]
+        [--no-deskew] [--no-level]
 """
 
 from __future__ import annotations
@@ -15,18 +16,18 @@ import numpy as np
 
 from lopf.config import LopfConfig
 from lopf.detection.detector import Detector
-from lopf.odometry import Odometry
+from lopf.odometry import Registration
 from lopf.sim.simulator import Simulation
 from lopf.sim.suite import make_scenario
 
-VARIANTS = {
-    "all points": lambda points, ground: points,
-    "no ground": lambda points, ground: points[~ground],
-    "ground thinned to 1/50": lambda points, ground: points[~ground | (np.arange(len(points)) % 50 == 0)],
+VARIANTS = {  # the points registered, of all and those the detector calls ground
+    "all points": lambda ground: None,
+    "no ground": lambda ground: ~ground,
+    "ground thinned to 1/50": lambda ground: ~ground | (np.arange(len(ground)) % 50 == 0),
 }
 
 
-def errors(scenario: str, seed: int, frames: int, deskew: bool = True) -> dict:
+def errors(scenario: str, seed: int, frames: int, deskew: bool = True, level: bool = True) -> dict:
     sim = Simulation(make_scenario(scenario, seed=seed, frames=frames))
     frames_ = [sim.frame(i)[0] for i in range(min(frames, sim.spec.frames))]
     detector = Detector.from_config(LopfConfig(), front_end_only=True)
@@ -34,19 +35,17 @@ def errors(scenario: str, seed: int, frames: int, deskew: bool = True) -> dict:
     start = np.linalg.inv(frames_[0].T_world_sensor)
     out = {}
     for name, keep in VARIANTS.items():
-        odometry = Odometry(LopfConfig().odometry.model_copy(update={"mode": "kiss_icp", "deskew": deskew}))
+        registration = Registration(LopfConfig().odometry.model_copy(update={"deskew": deskew, "level": level}))
         err = []
         for frame, g in zip(frames_, ground, strict=True):
-            truth, points = frame.T_world_sensor, frame.points
-            frame.T_world_sensor, frame.points = None, keep(points, g)
-            pose = odometry.pose(frame)
-            frame.T_world_sensor, frame.points = truth, points
+            truth = frame.T_world_sensor
+            pose = registration.register_points(frame.points, frame.stamp_ns, frame.index, keep(g), g)
             err.append(float(np.linalg.norm((start @ truth)[:2, 3] - pose[:2, 3])))
         out[name] = {
             "rms_m": float(np.sqrt(np.mean(np.square(err)))),
             "max_m": max(err),
             "end_m": err[-1],
-            "failures": odometry.failures,
+            "failures": registration.failures,
         }
     return out
 
@@ -57,12 +56,19 @@ def main() -> None:
     ap.add_argument("--seeds", default="2000")
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--no-deskew", action="store_true", help="register without KISS-ICP's deskewing")
+    ap.add_argument("--no-level", action="store_true", help="register sweeps as they are, not levelled")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     rows = []
     for scenario in args.scenarios.split(","):
         for seed in (int(s) for s in args.seeds.split(",")):
-            rows.append({"scenario": scenario, "seed": seed, **errors(scenario, seed, args.frames, not args.no_deskew)})
+            rows.append(
+                {
+                    "scenario": scenario,
+                    "seed": seed,
+                    **errors(scenario, seed, args.frames, not args.no_deskew, not args.no_level),
+                }
+            )
     if args.json:
         print(json.dumps(rows, indent=2))
         return

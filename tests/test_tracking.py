@@ -14,7 +14,7 @@ from lopf.detection.detector import Detector
 from lopf.errors import ConfigError
 from lopf.eval.tracking import TrackingMetrics
 from lopf.io.labels import LabelBox, LabelFrame, label_frame
-from lopf.odometry import Odometry, _angle, read_poses
+from lopf.odometry import Odometry, _angle, level_sweep, read_poses
 from lopf.pipeline import Follower, body_centres, person_points
 from lopf.sim.simulator import Simulation
 from lopf.sim.suite import make_scenario
@@ -1038,6 +1038,83 @@ def test_odometry_leaves_the_people_out_of_its_map():
         on_people[drop] = count
     # (a stray point the outlier removal took off a person, not in their cluster, may stay)
     assert on_people[False] >= 20 and on_people[True] <= 0.1 * on_people[False], on_people
+
+
+def vibration_frames(n: int):
+    """The first n frames of `vibration` seed 4001 (a trotting robot: roll 2-4° and pitch 1.5-3° at 2-3 Hz), the
+    detector's ground of each, and the true poses relative to the first."""
+    sim = Simulation(make_scenario("vibration", seed=4001))
+    detector = Detector.from_config(load_config(None, {}), front_end_only=True)
+    frames = [sim.frame(i)[0] for i in range(n)]
+    grounds = [detector.segment(f.points).ground for f in frames]
+    return frames, grounds, [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
+
+
+def test_a_sweep_bent_by_a_trot_is_levelled_part_by_part_by_its_ground():
+    """Under a trot the sensor rolls and pitches by degrees within one sweep, so the ground of one sweep is no
+    plane: its far rings bend by tens of centimetres. Each part of the sweep by time, turned level by the ground
+    in it, puts the whole ground back on one plane; L takes the sweep's first part into the levelled frame. A sweep
+    without per-point times, or without ground all round (a corridor, whose "ground" is the walls' lowest rings
+    in most directions), is left as it is."""
+    frames, grounds, _ = vibration_frames(8)
+
+    def off_one_plane(xyz):  # RMS distance of points from their least-squares plane, beyond 8 m
+        c = xyz.mean(axis=0)
+        n = np.linalg.eigh(np.cov((xyz - c).T))[1][:, 0]
+        far = np.hypot(xyz[:, 0], xyz[:, 1]) > 8.0
+        return float(np.sqrt(np.mean(((xyz[far] - c) @ n) ** 2)))
+
+    bent, flat = [], []
+    for f, g in zip(frames, grounds, strict=True):
+        near = g & (np.hypot(f.points["x"], f.points["y"]) < 20.0)
+        xyz = np.stack([f.points[c] for c in "xyz"], 1).astype(np.float64)
+        out, L = level_sweep(f.points, g)
+        lev = np.stack([out[c] for c in "xyz"], 1).astype(np.float64)
+        bent.append(off_one_plane(xyz[near]))
+        flat.append(off_one_plane(lev[near]))
+        first = f.points["t"] <= np.quantile(f.points["t"], 0.05)
+        np.testing.assert_allclose(lev[first], xyz[first] @ L[:3, :3].T + L[:3, 3], atol=1e-4)
+        np.testing.assert_array_equal(out["t"], f.points["t"])
+        assert level_sweep(f.points[["x", "y", "z"]], g) is None  # no per-point times
+    # (the ground itself is uneven: 0.06 m off its plane, levelled; 0.12 m bent)
+    assert np.median(flat) < 0.7 * np.median(bent) and np.median(flat) < 0.09, (np.round(bent, 3), np.round(flat, 3))
+    assert level_sweep(frames[0].points, np.zeros(len(frames[0].points), dtype=bool)) is None
+    sim = Simulation(make_scenario("corridor-range", seed=3000))
+    corridor = sim.frame(0)[0].points
+    ground = Detector.from_config(load_config(None, {}), front_end_only=True).segment(corridor).ground
+    assert ground.sum() > 5000 and level_sweep(corridor, ground) is None
+
+
+def test_odometry_follows_a_trotting_robot_levelled_by_the_ground():
+    """KISS-ICP undoes a constant motion over a sweep; a trot's roll and pitch change too fast for that, and
+    registering the bent sweeps as they are loses the way (failed frames, restarts, metres off in `vibration`).
+    Levelled by their ground first (odometry.level), they register within a few centimetres of the simulator's
+    poses, in the frame loop and in the odometry process alike."""
+    frames, grounds, truth = vibration_frames(40)
+    errors, failures, poses = {}, {}, {}
+    for level, background in ((False, False), (True, False), (True, True)):
+        over = {"odometry": {"mode": "kiss_icp", "level": level, "background": background}}
+        odo = Odometry(load_config(None, over).odometry)
+        try:
+            est = []
+            for f, g in zip(frames, grounds, strict=True):
+                est.append(odo.pose(Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index), g))
+                if background:
+                    odo._reg.wait()
+                    est[-1] = odo._reg.registered[-1][1]  # the registered pose, not the prediction
+            failures[level, background] = odo.failures
+        finally:
+            odo.close()
+        poses[level, background] = np.array(est)
+        err = [np.sum((e[:2, 3] - t[:2, 3]) ** 2) for e, t in zip(est, truth, strict=True)]
+        errors[level, background] = float(np.sqrt(np.mean(err)))
+    assert failures[True, False] == 0 < failures[False, False], failures
+    assert errors[True, False] < 0.2 and errors[True, False] < 0.5 * errors[False, False], errors
+    np.testing.assert_allclose(poses[True, True], poses[True, False], atol=1e-6)
+    # the levelled world's up is the ground's normal, and the sensor's tilt in it follows the trot
+    first = np.linalg.inv(poses[True, False][0])
+    tilt = [_angle((first @ e)[:3, :3].T @ t[:3, :3]) for e, t in zip(poses[True, False], truth, strict=True)]
+    assert np.degrees(np.median(tilt)) < 1.5, np.degrees(tilt).round(2)
 
 
 def result(stamp: int, status: TargetStatus, tid, pos, tracks=()) -> FrameResult:
