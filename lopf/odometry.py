@@ -124,7 +124,7 @@ LEVEL_RANGE_M = 20.0  # a part's ground is fitted on ground points within this r
 LEVEL_MIN_POINTS = 60  # ... at least this many
 LEVEL_MIN_SPREAD_M = 0.5  # ... spread this far across (the lowest ring on a wall is a line, not a plane)
 LEVEL_MAX_TILT_DEG = 10.0  # a part's ground tilted more than this from the whole sweep's is not believed
-LEVEL_MIN_SHARE = 0.5  # a sweep is levelled only when at least this share of its parts have a ground of their own
+LEVEL_MIN_SHARE = 0.75  # a sweep is levelled only when at least this share of its parts have a ground of their own
 
 
 def level_sweep(points: np.ndarray, ground: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
