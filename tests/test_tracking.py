@@ -952,10 +952,9 @@ def test_odometry_hand_over_can_wait_until_the_command_is_sent():
     np.testing.assert_allclose(np.array(poses[True]), np.array(poses[False]), atol=1e-9)
 
 
-def campus_frames(n: int):
-    """The first n frames of campus-follow seed 41, the detector's ground of each, and the true poses relative to
-    the first."""
-    sim = Simulation(make_scenario("campus-follow", seed=41))
+def scenario_frames(name: str, seed: int, n: int):
+    """The first n frames of a scenario, the detector's ground of each, and the true poses relative to the first."""
+    sim = Simulation(make_scenario(name, seed=seed))
     detector = Detector.from_config(load_config(None, {}), front_end_only=True)
     frames = [sim.frame(i)[0] for i in range(n)]
     grounds = [detector.segment(f.points).ground for f in frames]
@@ -966,7 +965,7 @@ def test_odometry_can_leave_the_ground_out():
     """On open, uneven ground outdoors KISS-ICP's estimate runs sideways on the ground points; registering only
     what the detector does not call ground (odometry.ground: drop) stays nearer the simulator's poses, and the
     odometry process registers the same points as the frame loop."""
-    frames, grounds, truth = campus_frames(40)
+    frames, grounds, truth = scenario_frames("campus-follow", 41, 40)
     errors, poses = {}, {}
     for ground, background in (("keep", False), ("drop", False), ("drop", True)):
         odo = Odometry(
@@ -992,7 +991,7 @@ def test_odometry_can_leave_the_ground_out():
 def test_odometry_map_keeps_its_points_per_voxel():
     """odometry.max_points_per_voxel reaches KISS-ICP's map: with configs/outdoor.yaml's 5, no voxel of the map
     holds more than 5 points (with KISS-ICP's 20, voxels do), and the poses are as near the simulator's."""
-    frames, grounds, truth = campus_frames(15)
+    frames, grounds, truth = scenario_frames("campus-follow", 41, 15)
     most, rms = {}, {}
     for per_voxel in (None, 20):
         over = {} if per_voxel is None else {"odometry": {"max_points_per_voxel": per_voxel}}
@@ -1040,23 +1039,13 @@ def test_odometry_leaves_the_people_out_of_its_map():
     assert on_people[False] >= 20 and on_people[True] <= 0.1 * on_people[False], on_people
 
 
-def vibration_frames(n: int):
-    """The first n frames of `vibration` seed 4001 (a trotting robot: roll 2-4° and pitch 1.5-3° at 2-3 Hz), the
-    detector's ground of each, and the true poses relative to the first."""
-    sim = Simulation(make_scenario("vibration", seed=4001))
-    detector = Detector.from_config(load_config(None, {}), front_end_only=True)
-    frames = [sim.frame(i)[0] for i in range(n)]
-    grounds = [detector.segment(f.points).ground for f in frames]
-    return frames, grounds, [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
-
-
 def test_a_sweep_bent_by_a_trot_is_levelled_part_by_part_by_its_ground():
     """Under a trot the sensor rolls and pitches by degrees within one sweep, so the ground of one sweep is no
     plane: its far rings bend by tens of centimetres. Each part of the sweep by time, turned level by the ground
     in it, puts the whole ground back on one plane; L takes the sweep's first part into the levelled frame. A sweep
     without per-point times, or without ground all round (a corridor, whose "ground" is the walls' lowest rings
     in most directions), is left as it is."""
-    frames, grounds, _ = vibration_frames(8)
+    frames, grounds, _ = scenario_frames("vibration", 4001, 8)  # a trot: roll 2-4°, pitch 1.5-3° at 2-3 Hz
 
     def off_one_plane(xyz):  # RMS distance of points from their least-squares plane, beyond 8 m
         c = xyz.mean(axis=0)
@@ -1090,7 +1079,7 @@ def test_odometry_follows_a_trotting_robot_levelled_by_the_ground():
     registering the bent sweeps as they are loses the way (failed frames, restarts, metres off in `vibration`).
     Levelled by their ground first (odometry.level), they register within a few centimetres of the simulator's
     poses, in the frame loop and in the odometry process alike."""
-    frames, grounds, truth = vibration_frames(40)
+    frames, grounds, truth = scenario_frames("vibration", 4001, 40)
     errors, failures, poses = {}, {}, {}
     for level, background in ((False, False), (True, False), (True, True)):
         over = {"odometry": {"mode": "kiss_icp", "level": level, "background": background}}
