@@ -39,10 +39,8 @@ from lopf.types import Frame
 
 log = logging.getLogger(__name__)
 
-SHARED = np.dtype(  # a frame handed to the odometry process
-    [("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<f4"), ("keep", "u1"), ("ground", "u1")]
-)
 LEVELLED = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("t", "<f4")])  # a sweep levelled by its ground
+SHARED = np.dtype(LEVELLED.descr + [("keep", "u1"), ("ground", "u1")])  # a frame handed to the odometry process
 
 
 class Odometry:
@@ -138,19 +136,18 @@ def level_sweep(points: np.ndarray, ground: np.ndarray) -> tuple[np.ndarray, np.
     not to be levelled (it is registered as it is): without per-point times, or without ground all round (fewer
     than `LEVEL_MIN_SHARE` of the parts have a plane of their own that agrees with the whole sweep's; in a
     corridor the detector's "ground" can be the walls' lowest rings, whose plane is no floor)."""
-    x, y, z = (np.ascontiguousarray(points[c], dtype=np.float64) for c in "xyz")
-    if "t" not in points.dtype.names or not len(x):
+    if "t" not in points.dtype.names or not len(points):
         return None
     t = points["t"].astype(np.float64)
     lo, span = float(np.nanmin(t)), float(np.nanmax(t) - np.nanmin(t))
     if not span > 0:
         return None
     parts = np.clip(np.nan_to_num((t - lo) / span * LEVEL_PARTS).astype(np.int64), 0, LEVEL_PARTS - 1)
-    n_parts = LEVEL_PARTS
-    R, dz = np.empty((n_parts, 3, 3)), np.empty(n_parts)
+    x, y, z = (np.ascontiguousarray(points[c], dtype=np.float64) for c in "xyz")
+    R, dz = np.empty((LEVEL_PARTS, 3, 3)), np.empty(LEVEL_PARTS)
     out = np.zeros(len(x), LEVELLED)
     ok = _level(
-        x, y, z, parts, np.ascontiguousarray(ground, dtype=np.bool_), n_parts, LEVEL_RANGE_M, LEVEL_MIN_POINTS,
+        x, y, z, parts, np.ascontiguousarray(ground, dtype=np.bool_), LEVEL_PARTS, LEVEL_RANGE_M, LEVEL_MIN_POINTS,
         LEVEL_MIN_SPREAD_M, float(np.cos(np.radians(LEVEL_MAX_TILT_DEG))), LEVEL_MIN_SHARE, R, dz,
         out["x"], out["y"], out["z"],
     )  # fmt: skip
@@ -203,13 +200,13 @@ def _level(x, y, z, parts, ground, n_parts, max_range, min_points, min_spread, m
             n, d, good = _plane(S0[k], S1[k], S2[k], min_points, min_spread)
             if good:
                 normal[k], offset[k], have[k] = n, d, True
-    agree = 0
+    own = np.zeros(n_parts, dtype=np.bool_)  # the parts with a plane of their own that agrees with the sweep's
     for k in range(n_parts):
-        agree += have[k] and normal[k] @ whole_n >= min_cos
-    if agree < min_share * n_parts:  # no ground all round: walls' lowest rings, a blend of them, not a floor
+        own[k] = have[k] and normal[k] @ whole_n >= min_cos
+    if own.sum() < min_share * n_parts:  # no ground all round: walls' lowest rings, a blend of them, not a floor
         return False
     for k in range(n_parts):
-        n, d = (normal[k], offset[k]) if have[k] and normal[k] @ whole_n >= min_cos else (whole_n, whole_d)
+        n, d = (normal[k], offset[k]) if own[k] else (whole_n, whole_d)
         R[k] = _rotation_to_z(n)
         dz[k] = d - whole_d  # turned level, the plane is z = -d; moved to the whole sweep's height
     for i in range(len(x)):
@@ -313,10 +310,10 @@ class Registration:
         self, points: np.ndarray, stamp_ns: int, index: int, keep: np.ndarray | None, ground: np.ndarray | None
     ) -> np.ndarray:
         levelled = level_sweep(points, ground) if self.cfg.level and ground is not None else None
-        if levelled is None:
-            return self.register(*registration_input(points, self.cfg.deskew, keep), stamp_ns, index)
-        points, L = levelled  # the levelled sweep's pose is registered; the sensor stood tilted by L in it
-        return self.register(*registration_input(points, self.cfg.deskew, keep), stamp_ns, index) @ L
+        if levelled is not None:
+            points, L = levelled  # the levelled sweep's pose is registered; the sensor stood tilted by L in it
+        pose = self.register(*registration_input(points, self.cfg.deskew, keep), stamp_ns, index)
+        return pose if levelled is None else pose @ L
 
     def register(self, xyz: np.ndarray, stamps: np.ndarray, stamp_ns: int, index: int) -> np.ndarray:
         if self.last_ns is not None and stamp_ns <= self.last_ns:
