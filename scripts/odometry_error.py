@@ -1,7 +1,7 @@
-"""KISS-ICP against the simulator's poses: the xy error of the sensor's position (RMS, max, at the end) over a
-scenario, registering all points, only those the detector does not call ground, or those plus a thinned share
-of the ground; each sweep levelled by its ground first (`odometry.level`; --no-level: as it is). Prints markdown
-(or --json).
+"""KISS-ICP against the simulator's poses (at each frame's stamp, its first point): the xy error of the sensor's
+position (RMS, max, at the end) and of its heading (median, max) over a scenario, registering all points, only
+those the detector does not call ground, or those plus a thinned share of the ground; each sweep levelled by its
+ground first (`odometry.level`; --no-level: as it is). Prints markdown (or --json).
 
     python scripts/odometry_error.py [--scenarios campus-follow,cluttered-3,vibration] [--seeds 2000] [--frames 150]
         [--no-deskew] [--no-level]
@@ -36,15 +36,19 @@ def errors(scenario: str, seed: int, frames: int, deskew: bool = True, level: bo
     out = {}
     for name, keep in VARIANTS.items():
         registration = Registration(LopfConfig().odometry.model_copy(update={"deskew": deskew, "level": level}))
-        err = []
+        err, heading = [], []
         for frame, g in zip(frames_, ground, strict=True):
-            truth = frame.T_world_sensor
+            truth = start @ frame.T_world_sensor
             pose = registration.register_points(frame.points, frame.stamp_ns, frame.index, keep(g), g)
-            err.append(float(np.linalg.norm((start @ truth)[:2, 3] - pose[:2, 3])))
+            err.append(float(np.linalg.norm(truth[:2, 3] - pose[:2, 3])))
+            turn = np.arctan2(pose[1, 0], pose[0, 0]) - np.arctan2(truth[1, 0], truth[0, 0])
+            heading.append(abs(float(np.degrees(np.angle(np.exp(1j * turn))))))
         out[name] = {
             "rms_m": float(np.sqrt(np.mean(np.square(err)))),
             "max_m": max(err),
             "end_m": err[-1],
+            "heading_median_deg": float(np.median(heading)),
+            "heading_max_deg": max(heading),
             "failures": registration.failures,
         }
     return out
@@ -72,11 +76,17 @@ def main() -> None:
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    print("| scenario | seed | " + " | ".join(f"{v}: RMS / max / end (m), failures" for v in VARIANTS) + " |")
+    print(
+        "| scenario | seed | "
+        + " | ".join(f"{v}: RMS / max / end (m), heading median / max (°), failures" for v in VARIANTS)
+        + " |"
+    )
     print("|---|---|" + "---|" * len(VARIANTS))
     for r in rows:
         cells = [
-            f"{r[v]['rms_m']:.2f} / {r[v]['max_m']:.2f} / {r[v]['end_m']:.2f}, {r[v]['failures']}" for v in VARIANTS
+            f"{r[v]['rms_m']:.2f} / {r[v]['max_m']:.2f} / {r[v]['end_m']:.2f}, "
+            f"{r[v]['heading_median_deg']:.1f} / {r[v]['heading_max_deg']:.1f}, {r[v]['failures']}"
+            for v in VARIANTS
         ]
         print(f"| {r['scenario']} | {r['seed']} | " + " | ".join(cells) + " |")
 

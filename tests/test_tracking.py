@@ -961,6 +961,27 @@ def scenario_frames(name: str, seed: int, n: int):
     return frames, grounds, [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
 
 
+def test_odometry_error_script_reports_position_and_heading():
+    """scripts/odometry_error.py: KISS-ICP's error against the simulator's poses at the stamps, in position and
+    heading, for each set of points registered. `room-single` seed 4 turns at up to 1.5 rad/s in its first 2 s:
+    KISS-ICP's pose is the sweep's end, so its heading is off by up to about a sweep's turn there (8.6°)."""
+    import subprocess
+    import sys
+
+    script = [sys.executable, str(ROOT / "scripts" / "odometry_error.py")]
+    args = ["--scenarios", "room-single", "--seeds", "4", "--frames", "20"]
+    proc = subprocess.run([*script, *args, "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    (row,) = json.loads(proc.stdout)
+    assert row["scenario"] == "room-single" and row["seed"] == 4
+    for name in ("all points", "no ground", "ground thinned to 1/50"):
+        r = row[name]
+        assert r["failures"] == 0 and r["rms_m"] < 0.1 and r["max_m"] < 0.2, (name, r)
+        assert 0.0 <= r["heading_median_deg"] <= r["heading_max_deg"] < 12.0, (name, r)
+    table = subprocess.run([*script, *args], capture_output=True, text=True, timeout=600).stdout
+    assert "heading median / max (°)" in table and "| room-single | 4 | " in table
+
+
 def test_odometry_can_leave_the_ground_out():
     """On open, uneven ground outdoors KISS-ICP's estimate runs sideways on the ground points; registering only
     what the detector does not call ground (odometry.ground: drop) stays nearer the simulator's poses, and the
