@@ -171,12 +171,17 @@ def _level(x, y, z, parts, ground, n_parts, max_range, min_points, min_spread, m
     normal = np.zeros((n_parts, 3))
     offset = np.zeros(n_parts)
     have = np.zeros(n_parts, dtype=np.bool_)
+    near = np.empty(len(x), dtype=np.bool_)  # within range and finite: the points a plane is fitted on
+    ranges = np.empty(len(x))
+    for i in range(len(x)):
+        ranges[i] = np.hypot(x[i], y[i])
+        near[i] = ranges[i] < max_range and np.isfinite(z[i])
     for rnd in range(3):  # the ground points, then twice the points near each part's plane
         S0[:], S1[:], S2[:] = 0.0, 0.0, 0.0
         for i in range(len(x)):
-            r = np.hypot(x[i], y[i])
-            if not r < max_range or not np.isfinite(z[i]):
+            if not near[i]:
                 continue
+            r = ranges[i]
             k = parts[i]
             if rnd == 0:
                 if not ground[i]:
