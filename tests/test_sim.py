@@ -181,6 +181,42 @@ def test_crossers_do_not_start_inside_each_other():
                 assert np.hypot(starts[i][0] - starts[j][0], starts[i][1] - starts[j][1]) >= 0.5, (seed, starts)
 
 
+def _pair_distances(xy: np.ndarray) -> np.ndarray:
+    """(pairs, T) distances between the centres of people at xy (N, T, 2)."""
+    n = len(xy)
+    return np.array([np.hypot(*(xy[i] - xy[j]).T) for i in range(n) for j in range(i + 1, n)])
+
+
+@pytest.mark.parametrize("name", ["cluttered-3", "cluttered-4", "crossing", "crowd"])
+def test_people_step_aside_rather_than_walk_through_each_other(name: str):
+    """With `keep_apart_m` (default 0.5 m) no two people's centres come closer than that (their paths alone bring
+    them within 0.02-0.45 m): each steps aside smoothly, by 0.3 m at most, and walks its path where nobody is near;
+    with 0 they walk their paths exactly, as before."""
+    from lopf.sim.scenario import build, walk_path
+
+    closest_before = []
+    for seed in (3000, 4001):
+        spec = make_scenario(name, seed=seed)
+        t = np.arange(0.0, spec.frames / spec.rate_hz, 0.05)
+        spec.keep_apart_m = 0.0
+        free = np.stack([p.path.state(t)[0] for p in build(spec)[0].people])
+        assert np.array_equal(free, np.stack([walk_path(p).state(t)[0] for p in spec.people]))
+        spec.keep_apart_m = 0.5
+        people = build(spec)[0].people
+        kept = np.stack([p.path.state(t)[0] for p in people])
+        n = len(people)
+        closest_before.append(_pair_distances(free).min())
+        assert _pair_distances(kept).min() >= 0.48, (name, seed)
+        step = np.hypot(*(kept - free).transpose(2, 0, 1))
+        assert step.max() <= 0.3 + 1e-9, (name, seed)
+        sidestep_speed = np.hypot(*np.gradient(kept - free, t, axis=1).transpose(2, 0, 1))
+        assert sidestep_speed.max() < 1.5, (name, seed)  # a step aside, not a jump
+        far = (np.stack([np.hypot(*(free[i] - free[j]).T) for j in range(n) if j != i]).min(0) > 2.5 for i in range(n))
+        for i, f in enumerate(far):
+            assert step[i, f].max() < 0.01, (name, seed, i)  # where nobody is near, the path as written
+    assert min(closest_before) < 0.45, closest_before  # the paths alone do bring two people too close
+
+
 @pytest.mark.parametrize("name", ["cluttered-4", "side-by-side", "campus-follow", "crossing"])
 def test_labels_agree_with_the_points(name: str):
     """Every point of a person or a compact thing lies in that object's box, and num_points counts them."""

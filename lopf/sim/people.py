@@ -23,6 +23,7 @@ class Path:
     speeds: np.ndarray  # (K-1,)
     pauses: np.ndarray  # (K,)
     start_s: float = 0.0  # stands at points[0] until then
+    offsets: tuple[np.ndarray, np.ndarray] | None = None  # (times (T,), xy (T, 2)): a sidestep added to the walk
 
     def __post_init__(self):
         self.points = np.asarray(self.points, float).reshape(-1, 2)
@@ -57,6 +58,9 @@ class Path:
             xy[walking] = self.points[seg] + frac[:, None] * (self.points[seg + 1] - self.points[seg])
             s[walking] = self._s[seg] + frac * self._len[seg]
             speed[walking] = self.speeds[seg]
+        if self.offsets is not None:
+            at, off = self.offsets
+            xy = xy + np.stack([np.interp(t, at, off[:, 0]), np.interp(t, at, off[:, 1])], 1)
         return xy, speed, s
 
     @property
@@ -93,6 +97,63 @@ class Path:
         ang = np.arctan2(seg[:, 1], seg[:, 0])
         walked = np.searchsorted(self._t[1::2], t, side="right") - 1  # last segment begun
         return ang[np.clip(walked, 0, len(ang) - 1)]
+
+
+def keep_apart(
+    paths: list[Path], until_s: float, min_m: float, step_s: float = 0.05, smooth_s: float = 0.4, most_m: float = 0.3
+) -> None:
+    """Sidesteps (`Path.offsets`) that keep the walkers' centres `min_m` apart at all times up to `until_s`: real
+    bodies do not pass through each other. Each pair that comes too close is pushed apart along the line between
+    them, a walker standing still yielding a quarter as much as one walking; the pushes are smoothed by a
+    Gaussian of `smooth_s` (a person starts stepping aside before the other is there) and kept within `most_m`
+    (walks keep that clear of things), and repeated until no pair is too close. Deterministic: a scenario replays
+    the same."""
+    for p in paths:
+        p.offsets = None
+    if min_m <= 0 or len(paths) < 2:
+        return
+    t = np.arange(0.0, until_s + step_s, step_s)
+    base = np.stack([p.state(t)[0] for p in paths])  # (N, T, 2)
+    mobility = np.stack([np.where(p.state(t)[1] > 0, 1.0, 0.25) for p in paths])  # (N, T)
+    half = int(round(2.5 * smooth_s / step_s))
+    kernel = np.exp(-0.5 * (np.arange(-half, half + 1) * step_s / smooth_s) ** 2)
+    kernel /= kernel.sum()
+    off = np.zeros_like(base)
+    for _ in range(60):
+        pos = base + off
+        push = np.zeros_like(base)
+        worst = 0.0
+        for i in range(len(paths)):
+            for j in range(i + 1, len(paths)):
+                d = pos[i] - pos[j]
+                dist = np.hypot(d[:, 0], d[:, 1])
+                short = min_m - dist
+                close = short > 0
+                if not close.any():
+                    continue
+                worst = max(worst, float(short.max()))
+                side = d / np.maximum(dist, 1e-6)[:, None]  # along the line between them
+                same = dist < 1e-6
+                if same.any():  # two at one spot part across the first one's way
+                    way = np.gradient(base[i], axis=0)[same]
+                    across = np.stack([-way[:, 1], way[:, 0]], 1)
+                    n = np.hypot(across[:, 0], across[:, 1])[:, None]
+                    side[same] = np.where(n > 1e-9, across / np.maximum(n, 1e-9), [0.0, 1.0])
+                share = mobility[i] / (mobility[i] + mobility[j])
+                amount = np.where(close, 1.2 * short, 0.0)[:, None] * side
+                push[i] += amount * share[:, None]
+                push[j] -= amount * (1 - share)[:, None]
+        if worst < 0.01:
+            break
+        for k in range(len(paths)):
+            for c in range(2):
+                push[k, :, c] = np.convolve(np.pad(push[k, :, c], half, mode="edge"), kernel, mode="valid")
+        off += push
+        size = np.hypot(off[..., 0], off[..., 1])
+        off *= np.minimum(1.0, most_m / np.maximum(size, 1e-9))[..., None]
+    for p, o in zip(paths, off, strict=True):
+        if np.abs(o).max() > 1e-4:
+            p.offsets = (t, o)
 
 
 @dataclass

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from lopf.errors import ConfigError
 from lopf.sim.meshes import pose
-from lopf.sim.people import CARRY, Body, Person
+from lopf.sim.people import CARRY, Body, Person, keep_apart
 from lopf.sim.people import Path as WalkPath
 from lopf.sim.props import PROPS, wall
 from lopf.sim.robot import Mount, PathRobot, Robot, StaticRobot, TrailingRobot, Vibration
@@ -95,6 +95,13 @@ class ScenarioSpec(Spec):
     people: list[PersonSpec] = Field(default_factory=list)
     robot: RobotSpec = Field(default_factory=RobotSpec)
     target_id: int
+    keep_apart_m: float = Field(
+        0.5,
+        ge=0,
+        le=1.5,
+        description="people's centres stay this far apart, stepping aside (bodies do not pass through each other; "
+        "0: they walk their paths regardless)",
+    )
 
     def dump(self) -> str:
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False, default_flow_style=None, width=110)
@@ -146,6 +153,7 @@ def build(spec: ScenarioSpec) -> tuple[World, Robot]:
     for p in spec.people:
         body = Body(p.height_m, p.build, p.shirt, p.trousers, p.skin, p.carry)
         world.people.append(Person(p.id, body, walk_path(p), target=p.id == spec.target_id))
+    keep_apart([p.path for p in world.people], spec.frames / spec.rate_hz + 1.0, spec.keep_apart_m)
     r = spec.robot
     v = r.vibration
     kw = {
