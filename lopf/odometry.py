@@ -272,6 +272,25 @@ def registration_input(
     return xyz, stamps
 
 
+DESKEW_FRAMES = 3  # a sweep is deskewed with the mean motion of this many frames before it
+
+
+def deskew_to_start(xyz: np.ndarray, stamps: np.ndarray, motion: np.ndarray) -> np.ndarray:
+    """Points measured at times `stamps` (0..1 over the sweep), each in the sensor frame of its own time, moved into
+    the sensor frame of the sweep's first point, the sensor moving by `motion` (4 × 4) over the sweep at a constant
+    rate: its rotation vector and translation scaled by each point's time."""
+    w, t = _rotation_log(motion[:3, :3]), motion[:3, 3]
+    angle = float(np.sqrt(w @ w))
+    s = stamps[:, None]
+    out = xyz + s * t
+    if angle > 1e-9:
+        k = w / angle
+        kp = np.cross(k, xyz)
+        kkp = np.cross(k, kp)
+        out += np.sin(s * angle) * kp + (1.0 - np.cos(s * angle)) * kkp
+    return out
+
+
 class _TooFewPoints(ValueError):
     """A frame with too few points to register (the sensor blinded, or a cut frame)."""
 
@@ -283,16 +302,22 @@ class Registration:
     wrong registration, registration restarts from there on an empty map; a frame with too few points keeps the
     map (nothing wrong went into it), so the next frame with points is registered against it."""
 
-    def __init__(self, cfg, start: np.ndarray | None = None):
+    def __init__(self, cfg, start: np.ndarray | None = None, motion: np.ndarray | None = None):
+        """`start`: the pose at the first frame's first point (default the origin); `motion`: the sensor's motion
+        over a sweep then (default none known)."""
         self.cfg = cfg
         self.failures = 0
         self.failed_run = 0  # failed frames in a row
         self.last = np.eye(4) if start is None else _rigid(start)
         self.delta = np.eye(4)
         self.last_ns: int | None = None
+        self.motions: list[np.ndarray] = []  # the last registered motions, per frame (for deskewing)
         self._icp = self._make_icp()
         if start is not None:
             self._icp.last_pose = self.last
+        if motion is not None:
+            self.delta = self._icp.last_delta = _rigid(motion)
+            self.motions = [self.delta]
 
     def _make_icp(self):
         from kiss_icp.config import KISSConfig
@@ -302,7 +327,7 @@ class Registration:
         c.mapping.voxel_size = self.cfg.voxel_size_m
         c.mapping.max_points_per_voxel = self.cfg.max_points_per_voxel
         c.data.max_range, c.data.min_range = self.cfg.max_range_m, self.cfg.min_range_m
-        c.data.deskew = self.cfg.deskew
+        c.data.deskew = False  # lopf deskews (to the sweep's first point, with a steadier motion)
         c.registration.max_num_threads = 1
         return KissICP(c)
 
@@ -317,8 +342,19 @@ class Registration:
         levelled = level_sweep(points, ground) if self.cfg.level and ground is not None else None
         if levelled is not None:
             points, L = levelled  # the levelled sweep's pose is registered; the sensor stood tilted by L in it
-        pose = self.register(*registration_input(points, self.cfg.deskew, keep), stamp_ns, index)
+        xyz, stamps = registration_input(points, self.cfg.deskew, keep)
+        if len(self.motions) and len(stamps) and np.ptp(stamps) > 0:
+            xyz = deskew_to_start(xyz, stamps, self._steady_motion())
+        pose = self.register(xyz, np.zeros(len(xyz)), stamp_ns, index)
         return pose if levelled is None else pose @ L
+
+    def _steady_motion(self) -> np.ndarray:
+        """The mean of the last DESKEW_FRAMES registered motions (rotation vectors and translations averaged): a
+        single frame's motion from KISS-ICP is noisy by centimetres, most under a legged robot's trot."""
+        w = np.mean([_rotation_log(m[:3, :3]) for m in self.motions], axis=0)
+        out = np.eye(4)
+        out[:3, :3], out[:3, 3] = _rotation_exp(w), np.mean([m[:3, 3] for m in self.motions], axis=0)
+        return out
 
     def register(self, xyz: np.ndarray, stamps: np.ndarray, stamp_ns: int, index: int) -> np.ndarray:
         if self.last_ns is not None and stamp_ns <= self.last_ns:
@@ -353,6 +389,8 @@ class Registration:
         else:
             self.failed_run = 0
             self.delta = _rigid(np.linalg.inv(self.last) @ pose)
+            if dt:  # the motion over one sweep (a frame's time apart)
+                self.motions = [*self.motions[-(DESKEW_FRAMES - 1) :], self.delta]
         self.last = pose
         return pose
 
@@ -386,13 +424,16 @@ class BackgroundRegistration:
         self._pending: tuple[Frame, np.ndarray | None] | None = None
         self._start(None)
 
-    def _start(self, pose: np.ndarray | None) -> None:
+    def _start(self, pose: np.ndarray | None, motion: np.ndarray | None = None) -> None:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe()
         self._proc = ctx.Process(
-            target=_registration_child, args=(child, self.cfg.model_dump(), pose), daemon=True, name="lopf-odometry"
+            target=_registration_child,
+            args=(child, self.cfg.model_dump(), pose, motion),
+            daemon=True,
+            name="lopf-odometry",
         )
         self._proc.start()
         child.close()
@@ -427,12 +468,13 @@ class BackgroundRegistration:
         log.warning("the odometry process ended; restarting it from the pose predicted now")
         at = self._last_ns if stamp_ns is None else stamp_ns  # set whenever a pose was registered
         last = self.predict(at) if self.registered else None
+        motion = self.motion()
         self.close()
         try:
-            self._start(last)
+            self._start(last, motion)
         except LopfError as err:  # the run goes on: registration in the frame loop from here
             log.warning("%s; registering in the frame loop from now on", err)
-            self.inline = Registration(self.cfg, last)
+            self.inline = Registration(self.cfg, last, motion)
 
     def _share(
         self, points: np.ndarray, keep: np.ndarray | None = None, ground: np.ndarray | None = None
@@ -510,6 +552,12 @@ class BackgroundRegistration:
         t0, before = self.registered[0]
         return last @ scaled_motion(np.linalg.inv(before) @ last, (stamp_ns - t1) / max(t1 - t0, 1))
 
+    def motion(self) -> np.ndarray | None:
+        """The last registered motion (between the last two registered frames), or None."""
+        if len(self.registered) < 2:
+            return None
+        return np.linalg.inv(self.registered[0][1]) @ self.registered[1][1]
+
     def close(self) -> None:
         try:
             self._conn.send(None)
@@ -522,13 +570,13 @@ class BackgroundRegistration:
         self._free()
 
 
-def _registration_child(conn, cfg: dict, start) -> None:
+def _registration_child(conn, cfg: dict, start, motion) -> None:
     """The odometry process: registers each frame it is sent and sends back (stamp_ns, pose, failures)."""
     from multiprocessing import shared_memory
 
     from lopf.config import OdometryConfig
 
-    reg = Registration(OdometryConfig(**cfg), start)
+    reg = Registration(OdometryConfig(**cfg), start, motion)
     conn.send("ready")
     shm = None
     try:

@@ -982,6 +982,47 @@ def test_odometry_error_script_reports_position_and_heading():
     assert "heading median / max (°)" in table and "| room-single | 4 | " in table
 
 
+def test_a_sweep_is_deskewed_to_its_first_point():
+    """deskew_to_start: points of a still scene, each measured in the sensor frame of its own time while the sensor
+    turns and moves at a constant rate over the sweep, are moved into the frame of the sweep's first point."""
+    from lopf.odometry import _rotation_exp, deskew_to_start
+
+    rng = np.random.default_rng(3)
+    world = rng.uniform(-20, 20, size=(500, 3))
+    stamps = np.sort(rng.uniform(0, 1, size=500))
+    w, t = np.array([0.01, -0.02, 0.15]), np.array([0.12, -0.03, 0.01])  # 8.6° and 0.12 m over the sweep
+    seen = np.empty_like(world)
+    for i, (p, s) in enumerate(zip(world, stamps, strict=True)):
+        R = _rotation_exp(s * w)
+        seen[i] = R.T @ (p - s * t)  # the point in the sensor frame at time s
+    motion = np.eye(4)
+    motion[:3, :3], motion[:3, 3] = _rotation_exp(w), t
+    np.testing.assert_allclose(deskew_to_start(seen, stamps, motion), world, atol=1e-9)
+    np.testing.assert_allclose(deskew_to_start(seen, np.zeros(500), motion), seen)  # all at the first point
+    assert np.abs(seen - world).max() > 1.0  # the sweep was bent: something was tested
+
+
+def test_odometry_gives_the_pose_at_the_sweeps_first_point_while_turning():
+    """A frame's stamp is its first point's time. KISS-ICP deskews a sweep to its last point and registers it there,
+    one sweep's motion on, with the motion of the frame before; lopf deskews it to its first point instead, with
+    the mean motion of the last three frames (a single frame's is noisy), so the pose it gives is the sensor's at
+    the stamp: in `room-single` seed 4 the robot turns by up to 8.6° a sweep in its first 4 s, and the heading
+    stays within 3.5° of the simulator's (KISS-ICP's deskewing: 8.9° off, 4.3° in the median)."""
+    frames, grounds, truth = scenario_frames("room-single", 4, 40)
+    turns = [np.degrees(_angle(a[:3, :3].T @ b[:3, :3])) for a, b in zip(truth[:-1], truth[1:], strict=True)]
+    assert max(turns) > 6.0, "the robot did not turn: nothing was tested"
+    odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp"}}).odometry)
+    est = [
+        odo.pose(Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index), g)
+        for f, g in zip(frames, grounds, strict=True)
+    ]
+    heading = np.degrees([_angle(e[:3, :3].T @ t[:3, :3]) for e, t in zip(est, truth, strict=True)])
+    xy = [np.linalg.norm(e[:2, 3] - t[:2, 3]) for e, t in zip(est, truth, strict=True)]
+    assert odo.failures == 0
+    assert heading.max() < 3.5 and np.median(heading) < 1.5, heading.round(2)
+    assert max(xy) < 0.08, np.round(xy, 3)
+
+
 def test_odometry_can_leave_the_ground_out():
     """On open, uneven ground outdoors KISS-ICP's estimate runs sideways on the ground points; registering only
     what the detector does not call ground (odometry.ground: drop) stays nearer the simulator's poses, and the
@@ -1096,10 +1137,11 @@ def test_a_sweep_bent_by_a_trot_is_levelled_part_by_part_by_its_ground():
 
 
 def test_odometry_follows_a_trotting_robot_levelled_by_the_ground():
-    """KISS-ICP undoes a constant motion over a sweep; a trot's roll and pitch change too fast for that, and
-    registering the bent sweeps as they are loses the way (failed frames, restarts, metres off in `vibration`).
-    Levelled by their ground first (odometry.level), they register within a few centimetres of the simulator's
-    poses, in the frame loop and in the odometry process alike."""
+    """A sweep is deskewed by a constant motion; a trot's roll and pitch change too fast for that, and registering
+    the bent sweeps as they are goes astray (with KISS-ICP's deskewing, by the last frame's motion: failed frames,
+    restarts, metres off in `vibration`; deskewed by the mean of three, 0.23 m RMS over these 4 s). Levelled by
+    their ground first (odometry.level), they register within 0.2 m of the simulator's poses (0.15 m), in the
+    frame loop and in the odometry process alike."""
     frames, grounds, truth = scenario_frames("vibration", 4001, 40)
     errors, failures, poses = {}, {}, {}
     for level, background in ((False, False), (True, False), (True, True)):
@@ -1118,8 +1160,8 @@ def test_odometry_follows_a_trotting_robot_levelled_by_the_ground():
         poses[level, background] = np.array(est)
         err = [np.sum((e[:2, 3] - t[:2, 3]) ** 2) for e, t in zip(est, truth, strict=True)]
         errors[level, background] = float(np.sqrt(np.mean(err)))
-    assert failures[True, False] == 0 < failures[False, False], failures
-    assert errors[True, False] < 0.2 and errors[True, False] < 0.5 * errors[False, False], errors
+    assert failures[True, False] == 0, failures
+    assert errors[True, False] < 0.2 and errors[True, False] < 0.8 * errors[False, False], errors
     np.testing.assert_allclose(poses[True, True], poses[True, False], atol=1e-6)
     # the levelled world's up is the ground's normal, and the sensor's tilt in it follows the trot
     first = np.linalg.inv(poses[True, False][0])
