@@ -131,7 +131,11 @@ class OdometryConfig(Strict):
     )
     min_range_m: float = Field(0.8, ge=0, description="kiss_icp: closer points are not registered (the robot)")
     max_range_m: float = Field(60.0, gt=0, description="kiss_icp: farther points are not registered")
-    deskew: bool = Field(True, description="kiss_icp: undo the motion within a sweep (needs per-point times)")
+    deskew: bool = Field(
+        True,
+        description="kiss_icp: undo the motion within a sweep, to its first point (the frame's stamp), with the mean "
+        "motion of the last three frames (needs per-point times)",
+    )
     ground: Literal["keep", "drop"] = Field(
         "keep",
         description="kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open "
