@@ -78,7 +78,7 @@ tracking:
   weak_score: 0.1  # clusters above this person probability may keep a confirmed track alive (1: never)
   fragment_ratio: 0.0  # a detection within fragment_m of one a confirmed track took, with fewer than this share of its points, is a piece of that person: it starts no track (0: off, the default: a person half hidden behind another looks the same)
   fragment_m: 0.5  # ... (the distance between the two centroids)
-  twin_m: 0.4  # a person detection no track took, this close to a confirmed track's prediction, is that person (a piece of a split cluster, or a step past the gate): it starts no track, and a track that took nothing takes it (0: off)
+  twin_m: 0.6  # a person detection no track took, this close to a confirmed track's prediction, is that person (a piece of a split cluster, or a step past the gate): it starts no track, and a track that took nothing takes it (0: off)
   confirm_hits: 3  # a tentative track is confirmed after this many detections
   tentative_timeout_s: 0.3  # a tentative track not seen for this long is removed
   lost_after_s: 0.35  # a confirmed track not seen for this long is lost

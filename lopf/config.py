@@ -226,7 +226,7 @@ class TrackingConfig(Strict):
     )
     fragment_m: float = Field(0.5, gt=0, description="... (the distance between the two centroids)")
     twin_m: float = Field(
-        0.4,
+        0.6,
         ge=0,
         description="a person detection no track took, this close to a confirmed track's prediction, is that "
         "person (a piece of a split cluster, or a step past the gate): it starts no track, and a track that took "
