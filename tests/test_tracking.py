@@ -393,13 +393,13 @@ def test_far_away_the_own_track_coming_back_alone_is_taken_without_the_reidentif
     assert alone["tt"] >= 0.9 and alone["tt"] > asking["tt"] + 0.05
 
 
-def _target_run(steps, target_over=None, reid=None):
+def _target_run(steps, target_over=None, reid=None, tracking_over=None):
     """Tracker and target manager on world-frame observations, the sensor at the origin and no
     re-identifier (or `reid`): `steps` is a list of observation lists, one a frame at 10 Hz. Returns the target
     states."""
     from lopf.tracking.target import TargetManager
 
-    tr = Tracker(tracking_cfg())
+    tr = Tracker(tracking_cfg(**(tracking_over or {})))
     tm = TargetManager(load_config(None, {"target": target_over or {}}).target, reid)
     out = []
     for k, people in enumerate(steps):
@@ -717,18 +717,26 @@ def test_a_target_who_turns_on_the_spot_is_taken_back_on_the_track_that_took_the
     """The target walks across at 1.2 m/s and turns back at 1.4 m/s: the filter's prediction runs on, a new
     track takes the person up, and the target's own track is lost. That track, born inside the gate about when
     the target was lost, with nobody else near, is the target's track started anew: taken back at once, with the
-    target's id. With `target.alone_return_s` 0 the gate's centre, running on the other way, never holds it."""
+    target's id. With `target.alone_return_s` 0 the gate's centre, running on the other way, never holds it. (With
+    `tracking.twin_m` at its default, 0.6 m, the own track takes the person up past its gate, lagging the turn
+    by up to 0.5 m for a second, and the target is never lost; the restart is tested with 0.4 m, where the turn
+    outruns the track.)"""
     steps, y = [], -1.5
     for k in range(60):
         y += 0.1 * (1.2 if k < 30 else -1.4)
         steps.append([obs(2.5, y)])
     states = _target_run(steps)
+    assert all(s.status == TargetStatus.TRACKING and s.target_id == 1 for s in states[2:])
+    off = [abs(s.position_world_m[1] - st[0].xy[1]) for s, st in zip(states[2:], steps[2:], strict=True)]
+    assert max(off) < 0.5 and max(off[38:]) < 0.1  # lags through the turn by up to half a metre, then holds
+    twin = {"twin_m": 0.4}
+    states = _target_run(steps, tracking_over=twin)
     assert any(s.status == TargetStatus.LOST for s in states), "the target was never lost: nothing was tested"
     lost = next(k for k, s in enumerate(states) if s.status == TargetStatus.LOST)
     assert states[lost + 1].status == TargetStatus.REACQUIRED
     for k in range(lost + 1, 60):
         assert states[k].target_id == 1 and abs(states[k].position_world_m[1] - steps[k][0].xy[1]) < 0.3, k
-    assert _target_run(steps, {"alone_return_s": 0.0})[-1].status == TargetStatus.LOST
+    assert _target_run(steps, {"alone_return_s": 0.0}, tracking_over=twin)[-1].status == TargetStatus.LOST
 
 
 def test_someone_who_vanished_where_a_track_comes_back_is_not_taken_for_the_lost_target():
