@@ -113,8 +113,9 @@ def keep_apart(
     if min_m <= 0 or len(paths) < 2:
         return
     t = np.arange(0.0, until_s + step_s, step_s)
-    base = np.stack([p.state(t)[0] for p in paths])  # (N, T, 2)
-    mobility = np.stack([np.where(p.state(t)[1] > 0, 1.0, 0.25) for p in paths])  # (N, T)
+    states = [p.state(t) for p in paths]
+    base = np.stack([xy for xy, _, _ in states])  # (N, T, 2)
+    mobility = np.stack([np.where(speed > 0, 1.0, 0.25) for _, speed, _ in states])  # (N, T)
     half = int(round(2.5 * smooth_s / step_s))
     kernel = np.exp(-0.5 * (np.arange(-half, half + 1) * step_s / smooth_s) ** 2)
     kernel /= kernel.sum()
