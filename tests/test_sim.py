@@ -217,6 +217,64 @@ def test_people_step_aside_rather_than_walk_through_each_other(name: str):
     assert min(closest_before) < 0.45, closest_before  # the paths alone do bring two people too close
 
 
+def _passer(give_way_m: float, walls=()) -> ScenarioSpec:
+    """A static sensor at the origin; person 1 walks from 4 m ahead to 4 m behind, 0.1 m left of it."""
+    from lopf.sim.scenario import WallSpec
+
+    walker = PersonSpec(id=1, path=[(4.0, 0.1), (-4.0, 0.1)], speeds=[1.2], pauses=[0.0, 0.0])
+    return ScenarioSpec(
+        name="passer",
+        frames=70,
+        extent=(-10, 10, -10, 10),
+        people=[walker],
+        walls=[WallSpec(start=a, end=b) for a, b in walls],
+        target_id=1,
+        give_way_m=give_way_m,
+    )
+
+
+def _centres(sim: Simulation, frames) -> np.ndarray:
+    """(frames, 2) person 1's box centre in the sensor frame, from the labels."""
+    return np.array([next(o for o in sim.frame(i)[1]["objects"] if o["id"] == 1)["center"][:2] for i in frames])
+
+
+def test_people_step_aside_for_the_robot_on_the_free_side():
+    """A walker whose way runs through the robot passes it `give_way_m` (0.9 m) from its centre, easing aside and
+    back (no jump), on the side they walk on; with a wall on that side, on the other; with 0, straight through.
+    The labels (what a run is measured against) say where the body was."""
+    frames = range(0, 70, 2)
+    straight = _centres(Simulation(_passer(0.0)), frames)
+    assert np.hypot(*straight.T).min() < 0.2  # the path runs through the robot
+    free = _centres(Simulation(_passer(0.9)), frames)
+    assert np.hypot(*free.T).min() > 0.8
+    assert free[np.argmin(np.abs(free[:, 0])), 1] > 0.7  # passed on its own (left) side
+    assert np.abs(np.diff(free[:, 1])).max() < 0.25  # eased over 0.2 s steps, not a jump
+    far = np.abs(straight[:, 0]) > 3.5
+    assert np.abs(free[far, 1] - straight[far, 1]).max() < 0.05  # far from the robot, its own path
+    walled = _centres(Simulation(_passer(0.9, walls=[((-2.0, 0.9), (2.0, 0.9))])), frames)
+    assert np.hypot(*walled.T).min() > 0.8
+    assert walled[np.argmin(np.abs(walled[:, 0])), 1] < -0.7  # the wall blocks the left: passes on the right
+
+
+def test_people_step_out_of_a_driven_robots_way():
+    """The closed loop's robot is not known in advance: a person standing in its way steps aside as it comes
+    (judged from where it has been, never from where it will be) and keeps the clearance while it drives past,
+    and a run made twice comes out the same."""
+    from lopf.following.closed_loop import closed_loop_sim
+    from lopf.types import Command, CommandReason
+
+    def run():
+        spec = _passer(0.9)
+        spec.people[0].path, spec.people[0].speeds, spec.people[0].pauses = [(2.5, 0.0)], [], [0.0]
+        sim = closed_loop_sim(spec)
+        sim.robot.drive(Command(0, 0.6, 0.0, CommandReason.FOLLOWING), 0.0)
+        return np.array([np.hypot(*c) for c in _centres(sim, range(0, 70, 5))])
+
+    ahead = run()
+    assert ahead[0] > 2.3 and ahead.min() > 0.8  # the robot drove 4 m on, through where they stood
+    np.testing.assert_array_equal(ahead, run())
+
+
 @pytest.mark.parametrize("name", ["cluttered-4", "side-by-side", "campus-follow", "crossing"])
 def test_labels_agree_with_the_points(name: str):
     """Every point of a person or a compact thing lies in that object's box, and num_points counts them."""

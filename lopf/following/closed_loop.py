@@ -155,4 +155,6 @@ def closed_loop_sim(spec, limits: BaseLimits | None = None):
     old = sim.robot
     x, y, yaw = old.xy_yaw(0.0)
     sim.robot = DrivenRobot(old.ground, (x, y, yaw), limits, mount=old.mount, vibration=old.vibration)
+    if sim.world.give_way is not None:  # people step aside for the driven robot
+        sim.world.give_way.robot = sim.robot
     return sim

@@ -157,6 +157,154 @@ def keep_apart(
             p.offsets = (t, o)
 
 
+class GiveWay:
+    """People step aside for the robot: a walker whose way passes closer than `clearance_m` to the robot's centre
+    sidesteps (across their walk, easing in over `lead_m` before the robot) to pass it at that distance, on the
+    side they are on, or on the other where a thing (or someone) is in the way (not at all where both are);
+    someone standing steps out of its way when it comes at them (within `look_s`), and keeps that far from it.
+
+    The robot may be driven by lopf's own commands (the closed loop), so its path is not known in advance: the
+    sidesteps are integrated forward in time on a grid of `step_s`, each step from where the robot was at the
+    step before (never from where it will be), with a reaction time `react_s`, at `side_mps` at most and by at
+    most `most_m`.
+    Deterministic: the same robot motion gives the same sidesteps whatever times are asked for, in any order.
+
+    `paths` are the walkers' (their sidesteps for each other included); `robot.xy_yaw(t)` the robot's pose;
+    `blocks` the footprints of things (centres (M, 2), half sizes (M, 2), yaws (M,)) a sidestep must not enter."""
+
+    def __init__(
+        self,
+        paths: list[Path],
+        robot,
+        until_s: float,
+        clearance_m: float = 0.9,
+        blocks: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+        step_s: float = 0.05,
+        react_s: float = 0.3,
+        lead_m: float = 2.0,
+        most_m: float = 1.2,
+        body_m: float = 0.25,
+        apart_m: float = 0.5,
+        side_mps: float = 1.0,
+        look_s: float = 0.5,
+    ):
+        self.robot, self.clearance, self.step = robot, clearance_m, step_s
+        self.react, self.lead, self.most, self.body, self.apart = react_s, lead_m, most_m, body_m, apart_m
+        self.side_mps, self.look_s = side_mps, look_s
+        self.grid = np.arange(0.0, until_s + 2 * step_s, step_s)
+        states = [p.state(self.grid) for p in paths]
+        self.base = np.stack([xy for xy, _, _ in states])  # (N, T, 2)
+        self.walking = np.stack([speed > 0 for _, speed, _ in states])  # (N, T)
+        heading = np.stack([p.heading(self.grid) for p in paths])
+        self.ahead = np.stack([np.cos(heading), np.sin(heading)], -1)  # (N, T, 2)
+        self.blocks = blocks if blocks is not None and len(blocks[0]) else None
+        self.off = np.zeros((len(self.grid), len(paths), 2))  # sidesteps at the grid times ...
+        self.done = 1  # ... known before this step
+        self.side = np.zeros(len(paths))  # +1 / -1: the side of the robot each passes on (0: none yet)
+
+    def _blocked(self, xy: np.ndarray, others: np.ndarray) -> bool:
+        """Whether a walker at xy (2,) would stand in a thing's footprint grown by a body's radius, or closer than
+        `apart_m` to one of the others (M, 2), where they are now (bodies do not pass through each other)."""
+        if len(others) and np.hypot(*(others - xy).T).min() < self.apart:
+            return True
+        if self.blocks is None:
+            return False
+        centre, half, yaw = self.blocks
+        d = xy - centre
+        c, s = np.cos(yaw), np.sin(yaw)
+        lx, ly = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
+        return bool(((np.abs(lx) < half[:, 0] + self.body) & (np.abs(ly) < half[:, 1] + self.body)).any())
+
+    def _wanted(self, k: int) -> np.ndarray:
+        """(N, 2) the sidesteps wanted at grid step k, from where the robot is then (and was the step before)."""
+        x, y, yaw = self.robot.xy_yaw(float(self.grid[k]))
+        here = np.array([x, y])
+        was = np.array(self.robot.xy_yaw(float(self.grid[k - 1]))[:2]) if k else here
+        base, ahead, R = self.base[:, k], self.ahead[:, k], self.clearance
+        now = base + self.off[k]  # where everyone is
+        want = np.zeros_like(base)
+        fwd, left = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+        for j in range(len(base)):
+            others = np.delete(now, j, axis=0)
+            d = base[j] - here
+            if not self.walking[j, k]:
+                # standing: out of the robot's way (across it) when it is coming at them within `look_s`, else
+                # R from it
+                ahead_m, across_m = float(d @ fwd), float(d @ left)
+                at = across_m + float(self.off[k, j] @ left)
+                reach = R + float(np.hypot(*(here - was))) / self.step * self.look_s
+                if 0.0 < ahead_m < reach and abs(across_m) < R:
+                    side = np.sign(at) if abs(at) > 0.05 else -1.0
+                    step = (side * R - across_m) * left
+                elif np.hypot(*d) < R:
+                    rel = d + self.off[k, j]
+                    step = R * rel / max(float(np.hypot(*rel)), 1e-6) - d
+                else:
+                    continue
+                if not self._blocked(base[j] + step, others):
+                    want[j] = step
+                continue
+            # walking: across the walk, to pass R from the robot on the side they are on (they do not pass through
+            # it), or on the other while still in its way; from `lead_m` before it (a robot behind them, once
+            # it is nearly beside them)
+            across = np.array([-ahead[j, 1], ahead[j, 0]])
+            along, lateral = float(d @ ahead[j]), float(d @ across)  # along < 0: the robot is ahead of them
+            if not -(R + self.lead) < along < R or abs(lateral) >= R:
+                continue
+            fade = min(1.0, (R + self.lead + along) / self.lead, 2.0 * (R - along) / R)
+            at = lateral + float(self.off[k, j] @ across)
+            side = np.sign(at) if abs(at) > 0.05 else (self.side[j] or -1.0)
+            for s in (side, -side) if abs(at) < 0.3 else (side,):
+                step = (s * R - lateral) * fade * across
+                beside = here + s * R * across  # where they will pass the robot
+                if not (self._blocked(base[j] + step, others) or self._blocked(beside, others)):
+                    want[j], self.side[j] = step, s
+                    break
+        size = np.hypot(want[:, 0], want[:, 1])
+        return want * np.minimum(1.0, self.most / np.maximum(size, 1e-9))[:, None]
+
+    def _eased(self, k: int) -> np.ndarray:
+        """(N, 2) the sidesteps at grid step k: towards those wanted at step k - 1 with the reaction time, at
+        `side_mps` at most; then anyone closer to the robot than the clearance (back on their way, or squeezed)
+        moves out to it where nothing is in the way, and two closer than `apart_m` part, at twice that speed at
+        most."""
+        move = min(1.0, self.step / self.react) * (self._wanted(k - 1) - self.off[k - 1])
+        size = np.hypot(move[:, 0], move[:, 1])
+        off = self.off[k - 1] + move * np.minimum(1.0, self.side_mps * self.step / np.maximum(size, 1e-9))[:, None]
+        here = np.array(self.robot.xy_yaw(float(self.grid[k - 1]))[:2])
+        now = self.base[:, k] + off
+        d = now - here
+        dist = np.hypot(d[:, 0], d[:, 1])
+        for j in np.flatnonzero(dist < self.clearance):
+            out = d[j] / max(float(dist[j]), 1e-6) * min(self.clearance - dist[j], 2 * self.side_mps * self.step)
+            if not self._blocked(now[j] + out, np.delete(now, j, axis=0)):
+                off[j] += out
+        # and two who stepped aside into each other part again (their walks keep them `apart_m` apart)
+        now = self.base[:, k] + off
+        i, j = np.triu_indices(len(now), 1)
+        d = now[i] - now[j]
+        dist = np.hypot(d[:, 0], d[:, 1])
+        close = dist < self.apart
+        if close.any():
+            part = np.minimum(self.apart - dist[close], 2 * self.side_mps * self.step) / 2
+            push = d[close] / np.maximum(dist[close], 1e-6)[:, None] * part[:, None]
+            np.add.at(off, i[close], push)
+            np.add.at(off, j[close], -push)
+        return off
+
+    def offsets(self, times: np.ndarray) -> np.ndarray:
+        """(N, len(times), 2) each walker's sidestep at the times (held after the last grid time)."""
+        times = np.atleast_1d(np.asarray(times, float))
+        last = min(int(np.ceil(times.max() / self.step)), len(self.grid) - 1)
+        for k in range(self.done, last + 1):  # step k from the robot at step k - 1
+            self.off[k] = self._eased(k)
+        self.done = max(self.done, last + 1)
+        at = np.clip(times / self.step, 0.0, len(self.grid) - 1.0)
+        k0 = np.minimum(np.floor(at).astype(int), len(self.grid) - 2)
+        w = (at - k0)[:, None, None]
+        return np.transpose(self.off[k0] * (1 - w) + self.off[k0 + 1] * w, (1, 0, 2))
+
+
 @dataclass
 class Body:
     height_m: float = 1.75
@@ -268,10 +416,13 @@ class Person:
     def __post_init__(self):
         self.rig = Rig(self.body)
 
-    def posed(self, times: np.ndarray, ground_z) -> list[tuple[Mesh, float]]:
-        """(mesh in the world, heading) at each time; `ground_z(x, y)` gives the floor height."""
+    def posed(self, times: np.ndarray, ground_z, shift: np.ndarray | None = None) -> list[tuple[Mesh, float]]:
+        """(mesh in the world, heading) at each time; `ground_z(x, y)` gives the floor height; `shift` (T, 2) moves
+        the walker aside (a sidestep: the body keeps its heading)."""
         times = np.atleast_1d(np.asarray(times, float))
         xy, speed, s = self.path.state(times)
+        if shift is not None:
+            xy = xy + shift
         heading = self.path.heading(times)
         phase = 2 * np.pi * s / stride_m(self.body.height_m, np.maximum(speed, 0.3))
         z = ground_z(xy[:, 0], xy[:, 1])

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from lopf.errors import ConfigError
 from lopf.sim.meshes import pose
-from lopf.sim.people import CARRY, Body, Person, keep_apart
+from lopf.sim.people import CARRY, Body, GiveWay, Person, keep_apart
 from lopf.sim.people import Path as WalkPath
 from lopf.sim.props import PROPS, wall
 from lopf.sim.robot import Mount, PathRobot, Robot, StaticRobot, TrailingRobot, Vibration
@@ -102,6 +102,13 @@ class ScenarioSpec(Spec):
         description="people's centres stay this far apart, stepping aside (bodies do not pass through each other; "
         "0: they walk their paths regardless)",
     )
+    give_way_m: float = Field(
+        0.9,
+        ge=0,
+        le=2.0,
+        description="people step aside to pass the robot's centre at least this far away (or back away from it, "
+        "standing) where no thing is in the way (0: they walk their paths regardless)",
+    )
 
     def dump(self) -> str:
         return yaml.safe_dump(self.model_dump(mode="json"), sort_keys=False, default_flow_style=None, width=110)
@@ -174,4 +181,7 @@ def build(spec: ScenarioSpec) -> tuple[World, Robot]:
             duration_s=spec.frames / spec.rate_hz,
             **kw,
         )
+    if spec.give_way_m > 0 and world.people:
+        paths, until_s = [p.path for p in world.people], spec.frames / spec.rate_hz + 1.0
+        world.give_way = GiveWay(paths, robot, until_s, spec.give_way_m, world.footprints(), apart_m=spec.keep_apart_m)
     return world, robot

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lopf.sim.meshes import Mesh, Scene, merge
-from lopf.sim.people import Person
+from lopf.sim.people import GiveWay, Person
 from lopf.sim.props import CLASS_CODE
 
 
@@ -75,6 +75,7 @@ class World:
     extent: tuple[float, float, float, float]  # x0, x1, y0, y1 of the ground
     things: list[Thing] = field(default_factory=list)
     people: list[Person] = field(default_factory=list)
+    give_way: GiveWay | None = None  # people stepping aside for the robot
     _static: Scene | None = None
 
     @property
@@ -90,13 +91,29 @@ class World:
 
     def people_at(self, times: np.ndarray) -> list[tuple[Scene, dict]]:
         """Per time: (Scene of the people then, {id: (mesh vertices in the world, heading)})."""
-        posed = [p.posed(times, self.ground.z) for p in self.people]
+        shift = self.give_way.offsets(times) if self.give_way is not None else [None] * len(self.people)
+        posed = [p.posed(times, self.ground.z, d) for p, d in zip(self.people, shift, strict=True)]
         out = []
         for k in range(len(np.atleast_1d(times))):
             meshes = [posed[j][k][0] for j in range(len(self.people))]
             bodies = {p.id: (posed[j][k][0].vertices, posed[j][k][1]) for j, p in enumerate(self.people)}
             out.append((Scene(meshes, [p.id for p in self.people], [CLASS_CODE["person"]] * len(self.people)), bodies))
         return out
+
+    def footprints(self, below_m: float = 1.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The things' footprints on the ground, of their parts lower than `below_m` above it (a canopy overhead
+        is no obstacle): centres (M, 2), half sizes (M, 2), yaws (M,)."""
+        centres, halves, yaws = [], [], []
+        for t in self.things:
+            v = t.mesh.vertices
+            low = v[v[:, 2] - self.ground.z(v[:, 0], v[:, 1]) < below_m]
+            if len(low) == 0:
+                continue
+            centre, size, yaw = oriented_box(low, t.yaw)
+            centres.append(centre[:2])
+            halves.append(size[:2] / 2)
+            yaws.append(yaw)
+        return np.reshape(centres, (-1, 2)), np.reshape(halves, (-1, 2)), np.asarray(yaws, float)
 
     def merged_static(self) -> Mesh:
         return merge([self.ground.mesh(self.extent)] + [t.mesh for t in self.things])
