@@ -444,6 +444,7 @@ def test_bag_and_packet_output(tmp_path: Path, fmt: str):
         (["simulate", "crossing", "--format", "las", "--out", "{tmp}/a"], "unknown output format 'las'"),
         (["simulate", "crossing", "--out", "{tmp}/full"], "exists and is not an empty folder"),
         (["simulate", "{tmp}/bad.yaml", "--out", "{tmp}/a"], "bad.yaml: people.0.height_m"),
+        (["simulate", "{tmp}/shy.yaml", "--out", "{tmp}/a"], "shy.yaml: give_way_m: Input should be greater than"),
         (["simulate", "crossing", "--fly", "--out", "{tmp}/a"], "No such option: --fly"),
     ],
 )
@@ -454,6 +455,8 @@ def test_simulate_bad_input(tmp_path: Path, args, needle):
     doc = spec.model_dump(mode="json")
     doc["people"][0]["height_m"] = 9.0
     (tmp_path / "bad.yaml").write_text(yaml.safe_dump(doc))
+    doc = spec.model_dump(mode="json") | {"give_way_m": -1.0}
+    (tmp_path / "shy.yaml").write_text(yaml.safe_dump(doc))
     proc = run_lopf(*[a.format(tmp=tmp_path) for a in args], check=False)
     assert proc.returncode == 2 and needle in proc.stderr, proc.stderr
     assert (tmp_path / "full" / "mine.txt").read_text() == "keep me"
