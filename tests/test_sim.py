@@ -217,7 +217,10 @@ def test_people_step_aside_rather_than_walk_through_each_other(name: str):
     assert min(closest_before) < 0.45, closest_before  # the paths alone do bring two people too close
 
 
-def _passer(give_way_m: float, walls=()) -> ScenarioSpec:
+GIVE_WAY_M = ScenarioSpec.model_fields["give_way_m"].default  # the scenario default
+
+
+def _passer(give_way_m: float = GIVE_WAY_M, walls=()) -> ScenarioSpec:
     """A static sensor at the origin; person 1 walks from 4 m ahead to 4 m behind, 0.1 m left of it."""
     from lopf.sim.scenario import WallSpec
 
@@ -239,21 +242,21 @@ def _centres(sim: Simulation, frames) -> np.ndarray:
 
 
 def test_people_step_aside_for_the_robot_on_the_free_side():
-    """A walker whose way runs through the robot passes it `give_way_m` (0.9 m) from its centre, easing aside and
-    back (no jump), on the side they walk on; with a wall on that side, on the other; with 0, straight through.
-    The labels (what a run is measured against) say where the body was."""
-    frames = range(0, 70, 2)
+    """A walker whose way runs through the robot passes it `give_way_m` (the scenario default) from its centre, easing
+    aside and back (no jump), on the side they walk on; with a wall on that side, on the other; with 0, straight
+    through. The labels (what a run is measured against) say where the body was."""
+    R, frames = GIVE_WAY_M, range(0, 70, 2)
     straight = _centres(Simulation(_passer(0.0)), frames)
     assert np.hypot(*straight.T).min() < 0.2  # the path runs through the robot
-    free = _centres(Simulation(_passer(0.9)), frames)
-    assert np.hypot(*free.T).min() > 0.8
-    assert free[np.argmin(np.abs(free[:, 0])), 1] > 0.7  # passed on its own (left) side
+    free = _centres(Simulation(_passer()), frames)
+    assert np.hypot(*free.T).min() > R - 0.1
+    assert free[np.argmin(np.abs(free[:, 0])), 1] > R - 0.2  # passed on its own (left) side
     assert np.abs(np.diff(free[:, 1])).max() < 0.25  # eased over 0.2 s steps, not a jump
-    far = np.abs(straight[:, 0]) > 3.5
+    far = np.abs(straight[:, 0]) > 3.8
     assert np.abs(free[far, 1] - straight[far, 1]).max() < 0.05  # far from the robot, its own path
-    walled = _centres(Simulation(_passer(0.9, walls=[((-2.0, 0.9), (2.0, 0.9))])), frames)
-    assert np.hypot(*walled.T).min() > 0.8
-    assert walled[np.argmin(np.abs(walled[:, 0])), 1] < -0.7  # the wall blocks the left: passes on the right
+    walled = _centres(Simulation(_passer(walls=[((-2.0, R), (2.0, R))])), frames)
+    assert np.hypot(*walled.T).min() > R - 0.1
+    assert walled[np.argmin(np.abs(walled[:, 0])), 1] < 0.2 - R  # the wall blocks the left: passes on the right
 
 
 def test_people_step_out_of_a_driven_robots_way():
@@ -264,14 +267,14 @@ def test_people_step_out_of_a_driven_robots_way():
     from lopf.types import Command, CommandReason
 
     def run():
-        spec = _passer(0.9)
+        spec = _passer()
         spec.people[0].path, spec.people[0].speeds, spec.people[0].pauses = [(2.5, 0.0)], [], [0.0]
         sim = closed_loop_sim(spec)
         sim.robot.drive(Command(0, 0.6, 0.0, CommandReason.FOLLOWING), 0.0)
         return np.array([np.hypot(*c) for c in _centres(sim, range(0, 70, 5))])
 
     ahead = run()
-    assert ahead[0] > 2.3 and ahead.min() > 0.8  # the robot drove 4 m on, through where they stood
+    assert ahead[0] > 2.3 and ahead.min() > GIVE_WAY_M - 0.1  # the robot drove 4 m on, through where they stood
     np.testing.assert_array_equal(ahead, run())
 
 
