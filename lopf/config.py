@@ -327,11 +327,6 @@ class TargetConfig(Strict):
         description="... and so does one that took a detection this close (two clusters side by side can be handed "
         "over crosswise too; 0: only tracks that took nothing)",
     )
-    merge_hidden: bool = Field(
-        False,
-        description="... and so does one that took a detection and stands between the sensor and the target (it "
-        "hides the target, whose track may take up someone beside it) ...",
-    )
     merge_apart_m: float = Field(
         0.5, gt=0, description="... once that track, or one born since, stands this far apart ..."
     )

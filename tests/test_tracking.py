@@ -679,35 +679,6 @@ def test_a_track_that_slid_onto_a_passer_by_in_a_merge_hands_the_target_over_whe
     assert tm.merges >= 1 and tm.splits == 0 and tm.track_id == 1  # noticed, and the tracks parted right
 
 
-def test_a_target_track_that_took_up_someone_beside_the_hidden_target_hands_it_back():
-    """target.merge_hidden: the target stands 3 m ahead; a passer-by crosses between them and the sensor, hiding
-    the target for a few frames, while a third person, hidden behind the target until then, steps out beside them
-    and walks towards the sensor. The target's track, seeing nothing else, takes up the third person; the target,
-    seen again, gets a new track. The passer-by's track hid the target when that happened: the pairing of the
-    tracks with the motions before (the target standing, the passer-by crossing) hands the target back to the new
-    track, with the target's id. Without the rule the target stays with the third person."""
-
-    def scene() -> list:
-        steps = []
-        for k in range(60):
-            passer = (2.0, -2.0 + 0.1 * k)
-            hidden = abs(passer[1]) < 0.35  # the passer-by stands in the line of sight to the target
-            people = [obs(2.0, passer[1])] if k < 40 else []
-            if not hidden:
-                people.append(obs(3.0, 0.0))
-            if k >= 18:  # the third person steps out from behind the target, towards the sensor, then to the side
-                j = k - 18
-                people.append(obs(3.3 - 0.1 * min(j, 14), 0.45 + 0.1 * max(j - 14, 0)))
-            steps.append(people)
-        return steps
-
-    states = _target_run(scene(), {"merge_hidden": True})
-    assert all(np.linalg.norm(s.position_world_m[:2] - [3.0, 0.0]) < 0.3 for s in states[35:])
-    assert all(s.target_id == states[10].target_id is not None for s in states[10:])  # the id kept
-    states = _target_run(scene(), {"merge_hidden": False})
-    assert all(np.linalg.norm(s.position_world_m[:2] - [3.0, 0.0]) > 0.5 for s in states[35:])
-
-
 def test_two_tracks_that_kept_their_clusters_and_parted_crosswise_hand_the_target_over():
     """target.merge_seen_m: the target walks towards the sensor and stops as a crosser walks through them; both
     tracks keep a cluster every frame, but part crosswise: the target's track goes on with the crosser, the

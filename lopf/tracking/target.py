@@ -219,9 +219,7 @@ class TargetManager:
                 and np.linalg.norm(mine[1].position_m[:2] - centre) <= self._gate_radius(stamp_ns) + 0.5 * cfg.gate_m
             )
             if ok:
-                if (cfg.merge_m > 0 or cfg.merge_seen_m > 0 or cfg.merge_hidden) and self._after_merge(
-                    stamp_ns, mine, by_id, sensor_xy
-                ):
+                if (cfg.merge_m > 0 or cfg.merge_seen_m > 0) and self._after_merge(stamp_ns, mine, by_id):
                     return
                 if self.reid is not None and self.cfg.encounter_m > 0 and self._after_encounter(stamp_ns, mine, by_id):
                     return
@@ -417,7 +415,7 @@ class TargetManager:
                 return True
         return False
 
-    def _after_merge(self, stamp_ns: int, mine, by_id: dict, sensor_xy: np.ndarray) -> bool:
+    def _after_merge(self, stamp_ns: int, mine, by_id: dict) -> bool:
         """Another person's track (confirmed, or coasting) that took no detection within `merge_m` of the target's,
         which took one (or took one within `merge_seen_m`): their clusters merged, or stand side by side, and the
         tracks may part the wrong way. Both people's motion before
@@ -431,25 +429,17 @@ class TargetManager:
             if mine[0].detection is None:
                 return False
             for r, t in by_id.values():
-                if r.track_id == self.track_id or r.track_id not in self.others:
-                    continue
-                if r.state not in (TrackState.CONFIRMED, TrackState.LOST):
-                    continue
-                near = np.linalg.norm(t.position_m[:2] - here) < (
-                    cfg.merge_m if r.detection is None else cfg.merge_seen_m
-                )
-                hides = (
-                    cfg.merge_hidden
-                    and r.detection is not None
-                    and r.state == TrackState.CONFIRMED
-                    and _hides(sensor_xy, t.position_m[:2], here)
-                )
-                if near or hides:
+                if (
+                    r.track_id != self.track_id
+                    and r.track_id in self.others
+                    and r.state in (TrackState.CONFIRMED, TrackState.LOST)
+                    and np.linalg.norm(t.position_m[:2] - here)
+                    < (cfg.merge_m if r.detection is None else cfg.merge_seen_m)
+                ):
                     self._merge = {
                         "since": stamp_ns,
                         "last": stamp_ns,
                         "other": r.track_id,
-                        "hid": not near,  # it hides the target: it was never merged with it, only tracks born since
                         "newest": max(by_id),
                         "motion": copy.deepcopy(self.smoother),
                         "theirs": (t.position_m[:2].copy(), np.asarray(t.velocity_mps, dtype=float).copy()),
@@ -468,7 +458,7 @@ class TargetManager:
         cands = [
             (float(np.linalg.norm(t.position_m[:2] - ours_at) - np.linalg.norm(t.position_m[:2] - theirs_at)), r, t)
             for r, t in by_id.values()
-            if (r.track_id == m["other"] and not m["hid"] or r.track_id > m["newest"])
+            if (r.track_id == m["other"] or r.track_id > m["newest"])
             and r.track_id != self.track_id
             and r.state == TrackState.CONFIRMED
             and r.detection is not None
@@ -486,7 +476,7 @@ class TargetManager:
             self.splits += 1
             self._recapture(stamp_ns, (r, t), by_id)
             return True
-        if gain < -cfg.merge_margin_m and not m["hid"]:
+        if gain < -cfg.merge_margin_m:
             self._merge = None  # the tracks parted the right way
         return False
 
