@@ -215,9 +215,10 @@ class GiveWay:
         lx, ly = c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]
         return bool(((np.abs(lx) < half[:, 0] + self.body) & (np.abs(ly) < half[:, 1] + self.body)).any())
 
-    def _wanted(self, k: int) -> np.ndarray:
-        """(N, 2) the sidesteps wanted at grid step k, from where the robot is then (and was the step before)."""
-        x, y, yaw = self.robot.xy_yaw(float(self.grid[k]))
+    def _wanted(self, k: int, pose: tuple[float, float, float]) -> np.ndarray:
+        """(N, 2) the sidesteps wanted at grid step k, from the robot's `pose` then (and where it was the step
+        before)."""
+        x, y, yaw = pose
         here = np.array([x, y])
         was = np.array(self.robot.xy_yaw(float(self.grid[k - 1]))[:2]) if k else here
         base, ahead, R = self.base[:, k], self.ahead[:, k], self.clearance
@@ -268,10 +269,11 @@ class GiveWay:
         `side_mps` at most; then anyone closer to the robot than the clearance (back on their way, or squeezed)
         moves out to it where nothing is in the way, and two closer than `apart_m` part, at twice that speed at
         most."""
-        move = min(1.0, self.step / self.react) * (self._wanted(k - 1) - self.off[k - 1])
+        pose = self.robot.xy_yaw(float(self.grid[k - 1]))
+        move = min(1.0, self.step / self.react) * (self._wanted(k - 1, pose) - self.off[k - 1])
         size = np.hypot(move[:, 0], move[:, 1])
         off = self.off[k - 1] + move * np.minimum(1.0, self.side_mps * self.step / np.maximum(size, 1e-9))[:, None]
-        here = np.array(self.robot.xy_yaw(float(self.grid[k - 1]))[:2])
+        here = np.array(pose[:2])
         now = self.base[:, k] + off
         d = now - here
         dist = np.hypot(d[:, 0], d[:, 1])
