@@ -123,7 +123,7 @@ target:
 reid:
   enabled: true  # the online RBF-SVM re-identifier (when off: the position gate only)
   retrain_s: 30.0  # retrained this often (paper: 30 s) ...
-  min_interval_s: 3.0  # ... and when a new person is seen, at most this often
+  min_interval_s: 3.0  # ... and when a new person is seen or the target is lost with samples the model has not learnt, at most this often
   min_positive: 15  # first trained once the target has given this many samples
   max_samples: 300  # latest samples kept, of the target and of other people each
   sample_every_s: 0.2  # one sample per this much time

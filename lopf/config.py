@@ -344,7 +344,12 @@ class TargetConfig(Strict):
 class ReidConfig(Strict):
     enabled: bool = Field(True, description="the online RBF-SVM re-identifier (when off: the position gate only)")
     retrain_s: float = Field(30.0, gt=0, description="retrained this often (paper: 30 s) ...")
-    min_interval_s: float = Field(3.0, gt=0, description="... and when a new person is seen, at most this often")
+    min_interval_s: float = Field(
+        3.0,
+        gt=0,
+        description="... and when a new person is seen or the target is lost with samples the model has not learnt, "
+        "at most this often",
+    )
     min_positive: int = Field(15, ge=2, description="first trained once the target has given this many samples")
     max_samples: int = Field(300, ge=10, description="latest samples kept, of the target and of other people each")
     sample_every_s: float = Field(0.2, gt=0, description="one sample per this much time")

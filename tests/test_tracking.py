@@ -382,15 +382,16 @@ def test_recapture_after_leaving_keeps_the_target_id():
 def test_far_away_the_own_track_coming_back_alone_is_taken_without_the_reidentifier():
     """A person walks away down a corridor from a standing robot. With outlier removal out to every range (the
     paper's), from 8-10 m on their clusters come and go and their track goes lost and back; the re-identifier,
-    trained close up, rejects them there. With nobody else near, lopf takes the own track back, under the same
-    id; asking the re-identifier loses them for good. (With outlier removal to 10 m only, the default, this seed
-    keeps its track throughout.)"""
+    which knows them from nearer, is slow to accept them there. With nobody else near, lopf takes the own track
+    back at once, under the same id; asking the re-identifier takes them back later (before it was retrained at
+    each loss: TT 0.93 against 0.85; now 0.93 against 0.91). (With outlier removal to 10 m only, the default, this
+    seed keeps its track throughout.)"""
     paper = {"max_range_m": 0.0}
     alone = run_sim("corridor-range", 32, follower(outliers=paper), frames=150).summary()
     asking = run_sim("corridor-range", 32, follower(outliers=paper, target={"alone_return_s": 0.0}), frames=150)
     asking = asking.summary()
     assert alone["recaptures"] >= 1 and alone["recaptures_wrong"] == 0 and alone["ids"] == 0
-    assert alone["tt"] >= 0.9 and alone["tt"] > asking["tt"] + 0.05
+    assert alone["tt"] >= 0.9 and alone["tt"] > asking["tt"] + 0.01, (alone["tt"], asking["tt"])
 
 
 def _target_run(steps, target_over=None, reid=None, tracking_over=None):
@@ -782,6 +783,44 @@ def test_reid_without_other_people_and_in_the_background():
     assert not reid.ready  # training started, not yet active
     reid.tick(int(4.2e9))
     assert reid.ready and reid.trainings == 1 and reid.train_ms[0] < 500
+    reid.close()
+
+
+def test_reid_retrains_when_the_target_is_lost_with_samples_it_has_not_seen():
+    """The first model knows the target from its first samples only (close up). Samples taken since, of the
+    target as it looks farther away, are learnt when the target is lost (`refresh`), not 30 s later; a loss with
+    nothing new to learn trains nothing."""
+    rng = np.random.default_rng(1)
+    cfg = load_config(None, {"reid": {"min_positive": 10, "min_interval_s": 1.0, "background": False}}).reid
+    reid = Reidentifier(cfg)
+
+    def d_of(row):
+        return Detection(
+            np.array([2.0, 0, 0.9]), np.array([0.4, 0.5, 1.7]), 0, 0.9, 200, features=np.r_[0, 0, row[:N_SHAPE]]
+        )
+
+    near, far = rng.normal(0, 1, (12, N_SHAPE + N_CUES)), rng.normal(0, 1, (20, N_SHAPE + N_CUES))
+    near[:, N_SHAPE] += 1.8
+    far[:, :N_SHAPE] += 1.5  # the same person, their shape seen differently
+    far[:, N_SHAPE] += 1.8
+    for k, row in enumerate(near):
+        reid.observe(int(k * 3e8), d_of(row), [])
+    reid.tick(int(3.6e9))
+    assert reid.ready and reid.trainings == 1
+    for k, row in enumerate(far):
+        reid.observe(int(4e9 + k * 3e8), d_of(row), [])
+    probe = [d_of(row) for row in far[-5:]]
+    before = reid.scores(probe)
+    reid.tick(int(11e9))
+    assert reid.trainings == 1  # not due yet (retrain_s 30), nobody new seen
+    reid.refresh()
+    reid.tick(int(11.1e9))
+    assert reid.trainings == 2
+    after = reid.scores(probe)
+    assert (after > 0).all() and after.mean() > before.mean(), (before, after)
+    reid.refresh()
+    reid.tick(int(15e9))
+    assert reid.trainings == 2  # nothing new since: no training
     reid.close()
 
 

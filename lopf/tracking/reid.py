@@ -2,9 +2,10 @@
 samples labelled automatically while tracking is confident — the target's clusters positive, other people's
 negative — and on object and passer-by negatives shipped with lopf (collected in the simulator by
 `python -m training.reid_negatives`), so that it works before any other person has been seen. The set is
-bounded (the latest samples of each kind). It is retrained on a timer (paper: 30 s) and when the scene changes
-(a person not seen before), in a background thread, off the frame loop; it is dormant while the target is
-tracked and consulted only when the target is lost.
+bounded (the latest samples of each kind). It is retrained on a timer (paper: 30 s), when the scene changes (a
+person not seen before) and when the target is lost with samples the model has not seen (`refresh`: a model
+from the first seconds knows the target only close up, as it was then), in a background thread, off the frame
+loop; it is dormant while the target is tracked and consulted only when the target is lost.
 
 Features: the classifier's shape features f3-f5 and cues that tell people apart — the height of the top above
 the ground, the box's height, width and depth, and the intensities of the clothes on legs and torso (a
@@ -114,6 +115,8 @@ class Reidentifier:
         self._last_sample_ns: int | None = None
         self._seen_people: set[int] = set()
         self._trained_people: set[int] = set()
+        self._n_pos = self._trained_pos = 0  # target samples taken in all, and when the model was last trained
+        self._refresh = False
         self.trainings = 0
         self.train_ms: list[float] = []
 
@@ -133,9 +136,15 @@ class Reidentifier:
             return
         self._last_sample_ns = stamp_ns
         self.pos.append(reid_vector(target))
+        self._n_pos += 1
         for pid, d in others:
             self.neg.append((reid_vector(d), pid))
             self._seen_people.add(pid)
+
+    def refresh(self) -> None:
+        """The target was lost: retrain at the next tick if there are target samples the model has not seen
+        (at most every `min_interval_s`, like a change of scene)."""
+        self._refresh = True
 
     def tick(self, stamp_ns: int) -> None:
         """Start a retraining when due; put a finished one to use when its activation time has come."""
@@ -151,11 +160,12 @@ class Reidentifier:
         if self._pending is not None or len(self.pos) < self.cfg.min_positive:
             return
         due = self._last_train_ns is None or (stamp_ns - self._last_train_ns) * 1e-9 >= self.cfg.retrain_s
-        changed = bool(self._seen_people - self._trained_people)
+        changed = bool(self._seen_people - self._trained_people) or (self._refresh and self._n_pos > self._trained_pos)
         if not (due or (changed and (stamp_ns - (self._last_train_ns or 0)) * 1e-9 >= self.cfg.min_interval_s)):
             return
         self._last_train_ns = stamp_ns
         self._trained_people = set(self._seen_people)
+        self._trained_pos, self._refresh = self._n_pos, False
         pos = np.array(self.pos)
         seen = np.array([f for f, _ in self.neg]) if self.neg else np.zeros((0, pos.shape[1]))
         neg = np.vstack([seen, self.fixed]) if len(self.fixed) else seen

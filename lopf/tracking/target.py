@@ -230,6 +230,8 @@ class TargetManager:
             self.status = TargetStatus.LOST
             self.lost_since_ns = stamp_ns
             self._merge = None
+            if self.reid is not None:
+                self.reid.refresh()  # it is about to be consulted: let it know the target as it was until now
             self._near = self._people_near(by_id, mine, centre)
             here = centre if mine is None else mine[1].position_m[:2]
             self._steady = {  # people tracked, and apart from the target, when it was lost
