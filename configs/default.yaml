@@ -16,8 +16,13 @@ ground:
   sample: 2000  # candidate points each hypothesis is scored on
   candidate_range_m: 15.0  # the plane is fitted on points within this range
   below_sensor_m: 0.3  # ... and at least this far below the sensor
-  prior_band_m: 0.3  # with last frame's plane, candidates lie within this of it
+  prior_band_m: 0.3  # with last frame's plane, half the hypotheses come from within this of it
   max_tilt_deg: 25.0  # a plane tilted more from the sensor's z is rejected
+  cell_m: 0.25  # candidates lie in squares of this size on the ground ...
+  flat_m: 0.15  # ... whose points, at any height, span less than this in z (walls, boxes and bushes do not; indoors the walls' lower rings outnumbered the floor and drew the plane 0.4-0.5 m up; 0: any square)
+  below_m: 0.25  # a hypothesis is scored by its inliers less, for each candidate ...
+  below_weight: 10.0  # ... this far below it, this many (the ground is the lowest surface: only noise lies under it)
+  low_share: 0.25  # half the hypotheses come from this lowest share of the candidates
 outliers:
   enabled: true  # statistical outlier removal on the non-ground points
   neighbours: 3  # m: mean distance to the m nearest neighbours

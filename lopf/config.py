@@ -53,8 +53,26 @@ class GroundConfig(Strict):
     sample: int = Field(2000, ge=50, description="candidate points each hypothesis is scored on")
     candidate_range_m: float = Field(15.0, gt=0, description="the plane is fitted on points within this range")
     below_sensor_m: float = Field(0.3, ge=0, description="... and at least this far below the sensor")
-    prior_band_m: float = Field(0.3, gt=0, description="with last frame's plane, candidates lie within this of it")
+    prior_band_m: float = Field(
+        0.3, gt=0, description="with last frame's plane, half the hypotheses come from within this of it"
+    )
     max_tilt_deg: float = Field(25.0, gt=0, le=80, description="a plane tilted more from the sensor's z is rejected")
+    cell_m: float = Field(0.25, gt=0, description="candidates lie in squares of this size on the ground ...")
+    flat_m: float = Field(
+        0.15,
+        ge=0,
+        description="... whose points, at any height, span less than this in z (walls, boxes and bushes do not; "
+        "indoors the walls' lower rings outnumbered the floor and drew the plane 0.4-0.5 m up; 0: any square)",
+    )
+    below_m: float = Field(0.25, gt=0, description="a hypothesis is scored by its inliers less, for each candidate ...")
+    below_weight: float = Field(
+        10.0,
+        ge=0,
+        description="... this far below it, this many (the ground is the lowest surface: only noise lies under it)",
+    )
+    low_share: float = Field(
+        0.25, gt=0, le=1, description="half the hypotheses come from this lowest share of the candidates"
+    )
 
 
 class OutlierConfig(Strict):

@@ -52,6 +52,25 @@ def test_ground_plane_with_a_prior():
     assert fresh.fit(wall) is None
 
 
+@pytest.mark.parametrize(
+    "name,seed",
+    [("room-single", 1), ("room-single", 2), ("corridor-range", 2), ("leave-reenter", 1), ("cluttered-3", 1)],
+)
+def test_ground_plane_is_the_floor_where_walls_take_most_beams(name, seed):
+    """In a room or a corridor the floor is 5-20% of what lies below the sensor; the walls' lower rings and the
+    tops of boxes offered planes tilted 1-6° that held more points (floor 0.06-0.45 m off). The fitted plane must
+    be the floor, and nearly nothing may lie under it."""
+    frame, _ = sim_frame(name, seed=seed, i=0)
+    pts = frame.points
+    xyz = np.stack([pts["x"], pts["y"], pts["z"]], 1).astype(np.float64)
+    g = GroundPlane()
+    h = g.fit(xyz)
+    floor = pts["class"] == CLASS_CODE["ground"]
+    assert np.median(np.abs(h[floor])) < 0.02
+    assert np.degrees(np.arccos(g.plane[0][2])) < 1.5
+    assert (h < -0.25).mean() < 0.001
+
+
 def test_outlier_filter_keeps_surfaces_and_far_people():
     sim, _ = sim_frame("corridor-range", seed=2, i=150)  # the person is far down the corridor
     pts = sim.points
