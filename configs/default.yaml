@@ -7,7 +7,7 @@ source:
   position_port: 8308  # UDP port of Velodyne position packets
 roi:
   min_range_m: 0.4  # closer points are dropped (the robot itself)
-  max_range_m: 25.0  # farther points are dropped
+  max_range_m: 32.0  # farther points are dropped (a VLP-16 puts two rings on a person out to about 30 m)
   max_height_m: 2.4  # points higher above the ground plane are dropped
 ground:
   distance_m: 0.12  # RANSAC inlier distance to the plane

@@ -42,7 +42,9 @@ class SourceConfig(Strict):
 
 class RoiConfig(Strict):
     min_range_m: float = Field(0.4, ge=0, description="closer points are dropped (the robot itself)")
-    max_range_m: float = Field(25.0, gt=0, description="farther points are dropped")
+    max_range_m: float = Field(
+        32.0, gt=0, description="farther points are dropped (a VLP-16 puts two rings on a person out to about 30 m)"
+    )
     max_height_m: float = Field(2.4, gt=0, description="points higher above the ground plane are dropped")
 
 

@@ -393,6 +393,36 @@ def test_far_away_the_own_track_coming_back_alone_is_taken_without_the_reidentif
     assert alone["tt"] >= 0.7 and alone["tt"] > asking["tt"] + 0.03, (alone["tt"], asking["tt"])
 
 
+def test_a_person_walking_away_is_tracked_beyond_25_m():
+    """`corridor-range` walks the person away to 31 m. With the region of interest out to 32 m (the default),
+    they are tracked 25-31 m away in most frames in which they are in view (10 points or more: two rings; seed 40:
+    0.78 of 23 frames); with the earlier 25 m they are lost as they pass 25 m (0.04)."""
+
+    def far_tracked(max_range: float) -> tuple[int, float]:
+        f = follower(roi={"max_range_m": max_range})
+        sim = Simulation(make_scenario("corridor-range", seed=40))
+        seen = hit = 0
+        try:
+            for i in range(sim.spec.frames):
+                frame, record = sim.frame(i)
+                r = f.step(frame)
+                tgt = next(b for b in label_frame(record).objects if b.target)
+                far = 25.0 < np.hypot(*tgt.center_m[:2]) and (tgt.num_points or 0) >= 10
+                if far:
+                    seen += 1
+                    pos = r.target.position_sensor_m
+                    tracked = r.target.status in (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
+                    hit += int(tracked and pos is not None and np.linalg.norm(pos[:2] - tgt.center_m[:2]) < 0.5)
+        finally:
+            f.close()
+        return seen, hit / max(seen, 1)
+
+    seen, now = far_tracked(load_config(None, {}).roi.max_range_m)
+    _, before = far_tracked(25.0)
+    assert seen >= 15, "the person was hardly in view beyond 25 m: nothing was tested"
+    assert now >= 0.7 and before <= 0.2, (seen, now, before)
+
+
 def _target_run(steps, target_over=None, reid=None, tracking_over=None):
     """Tracker and target manager on world-frame observations, the sensor at the origin and no
     re-identifier (or `reid`): `steps` is a list of observation lists, one a frame at 10 Hz. Returns the target

@@ -88,7 +88,7 @@ class Detector:
         outliers: OutlierFilter | None = None,
         clusterer: Clusterer | None = None,
         min_range_m: float = 0.4,
-        max_range_m: float = 25.0,
+        max_range_m: float = 32.0,
         max_height_m: float = 2.4,
     ):
         self.classifier = classifier
