@@ -79,6 +79,7 @@ tracking:
   weak_gate_chi2: 5.99  # ... for weak clusters (95%)
   max_gate_m: 1.5  # and never farther than this
   cost: mahalanobis  # association cost: the squared Mahalanobis distance, or the negative log-likelihood (that plus ln |S| / |R|: an uncertain track, coasting, pays for its spread and no longer takes from a confident one a detection both could explain)
+  cascade: confirmed  # association in stages: none (one assignment over all tracks), confirmed (confirmed tracks first, then lost and tentative ones take what is left), tracked (confirmed and lost tracks first, then tentative ones): a track born a few frames ago, with its wide gate, no longer takes from an established one a person that steps out of the established track's gate
   own_chi2: 2.0  # a detection this close (squared Mahalanobis) to one confirmed track and no other is that track's alone: another track does not take it, however the rest is assigned (0: off)
   weak_score: 0.1  # clusters above this person probability may keep a confirmed track alive (1: never)
   fragment_ratio: 0.0  # a detection within fragment_m of one a confirmed track took, with fewer than this share of its points, is a piece of that person: it starts no track (0: off, the default: a person half hidden behind another looks the same)
@@ -111,6 +112,7 @@ target:
   reid_reject_frames: 5  # ... and, refused this many frames running, is someone else
   reid_swap_margin: 1.0  # the own track coming back beside someone who passed close by while the target was lost is not taken while another track in the gate scores above the threshold and this much higher (the two may have swapped where they met); that track is taken instead, by the bar of the re-identifier's recapture (0: never)
   alone_return_s: 2.0  # the target's own track, back within this long with nobody else near it since it was lost, is taken back without the re-identifier (no one it could have swapped onto); so is a track born inside the gate up to 0.5 s before the loss or since (the target's track started anew: a person who turned on the spot)
+  births_in_gate: true  # while lost, a track born inside the gate up to 0.5 s before the loss or since stays inside it for the re-identifier wherever it walks (the gate's centre coasts on the target's last velocity, the wrong way when they turned hidden, and the person outwalks its growth)
   other_min_m: 0.5  # a confirmed track seen this far from the target's at least once, while it is tracked, is someone else (nearer: perhaps a second track on the target itself)
   confident_separation_m: 1.0  # re-identifier samples only while nobody else is this close to the target
   encounter_m: 0.0  # someone who comes this close to the tracked target may have swapped tracks with them ... (0, the default: never checked; the paper consults the re-identifier only while the target is lost, and this check consults it while the target is tracked, e.g. 0.5)

@@ -224,6 +224,13 @@ class TrackingConfig(Strict):
         "ln |S| / |R|: an uncertain track, coasting, pays for its spread and no longer takes from a confident one a "
         "detection both could explain)",
     )
+    cascade: Literal["none", "confirmed", "tracked"] = Field(
+        "confirmed",
+        description="association in stages: none (one assignment over all tracks), confirmed (confirmed tracks "
+        "first, then lost and tentative ones take what is left), tracked (confirmed and lost tracks first, then "
+        "tentative ones): a track born a few frames ago, with its wide gate, no longer takes from an established "
+        "one a person that steps out of the established track's gate",
+    )
     own_chi2: float = Field(
         2.0,
         ge=0,
@@ -310,6 +317,12 @@ class TargetConfig(Strict):
         "taken back without the re-identifier (no one it could have swapped onto); so is a track born inside the "
         "gate up to 0.5 s before the loss or since (the target's track started anew: a person who turned on the "
         "spot)",
+    )
+    births_in_gate: bool = Field(
+        True,
+        description="while lost, a track born inside the gate up to 0.5 s before the loss or since stays inside it "
+        "for the re-identifier wherever it walks (the gate's centre coasts on the target's last velocity, the wrong "
+        "way when they turned hidden, and the person outwalks its growth)",
     )
     other_min_m: float = Field(
         0.5,

@@ -154,10 +154,11 @@ def test_a_walker_who_stops_dead_keeps_the_track_a_coasting_one_would_take():
     """A walker stops dead (the simulator's people do) 0.6 m short of where someone stood, hidden since: their
     lost track, coasting with a wide spread, explains the walker's detection at a smaller Mahalanobis distance
     than the walker's own track, which overshoots the stop. The negative log-likelihood (tracking.cost:
-    likelihood) makes the wide track pay for its spread, and the walker keeps their track."""
+    likelihood) makes the wide track pay for its spread, and the walker keeps their track; so does the cascade
+    (tracking.cascade: confirmed), which assigns the walker's confirmed track before the lost one."""
 
-    def run(cost: str) -> dict:
-        tr = Tracker(tracking_cfg(cost=cost))
+    def run(cost: str, cascade: str = "none") -> dict:
+        tr = Tracker(tracking_cfg(cost=cost, cascade=cascade))
         for k in range(40):
             people = [obs(-2.0 + 0.14 * min(k, 25), 0.0)]  # 1.4 m/s, stopped at x = 1.5 from k = 25
             if k < 15:
@@ -170,6 +171,33 @@ def test_a_walker_who_stops_dead_keeps_the_track_a_coasting_one_would_take():
     assert tracks[2].state == TrackState.LOST
     tracks = run("mahalanobis")  # the coasting track takes the walker, whose own track is lost
     assert tracks[2].state == TrackState.CONFIRMED and abs(tracks[2].position_m[0] - 1.5) < 0.05
+    tracks = run("mahalanobis", "confirmed")
+    assert tracks[1].state == TrackState.CONFIRMED and abs(tracks[1].position_m[0] - 1.5) < 0.05
+
+
+def test_a_track_born_a_moment_ago_does_not_take_an_established_ones_person():
+    """tracking.cascade: a clutter hit beside a walker starts a tentative track, whose gate is wide; then the
+    walker, half hidden, shows a piece 0.45 m aside, past their own track's gate. Assigned together, the new track
+    takes the piece and becomes a second confirmed track on the walker. With the cascade the walker's track is
+    assigned first, takes the piece as a twin, and stays the only one."""
+
+    def run(cascade: str) -> list:
+        tr = Tracker(tracking_cfg(cascade=cascade))
+        for k in range(30):
+            x = 1.0 + 0.1 * k
+            people = [obs(x, 0.0)]
+            if k == 20:
+                people.append(obs(x + 0.2, 0.8))  # a clutter hit: a tentative track
+            if 22 <= k <= 24:
+                people = [obs(x + 0.1, 0.45, n=100)]  # half hidden: the piece in view lies aside
+            out = tr.step(int(k * 1e8), people, [])
+        return out
+
+    out = run("confirmed")
+    assert [t.track_id for t in out] == [1] and out[0].state == TrackState.CONFIRMED
+    assert abs(out[0].position_m[1]) < 0.1
+    out = run("none")
+    assert [t.track_id for t in out] == [1, 2] and out[1].state != TrackState.TENTATIVE
 
 
 def test_a_piece_split_off_a_tracked_person_starts_no_track():
@@ -518,7 +546,9 @@ def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
     are one cluster for half a second, and both turn back: the target's track, going on as it was, takes the
     passer-by, and the passer-by's takes the target. Once the two stand 0.8 m apart, the re-identifier's verdicts
     on both tracks over three frames move the target back to the right track; without the check
-    (encounter_m 0) lopf follows the passer-by."""
+    (encounter_m 0) lopf follows the passer-by. The swap is made with one assignment over all tracks (tracking.cascade:
+    none): with the default cascade the target's track, confirmed, is assigned first when they part, takes the
+    target, and no swap happens."""
     from lopf.tracking.target import TargetManager
 
     rng = np.random.default_rng(3)
@@ -539,10 +569,11 @@ def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
         else:
             steps.append([person(3.0, ya, tall=True), person(3.0, yb, tall=False)])
 
-    def run(encounter_m: float) -> list:
+    def run(encounter_m: float, cascade: str = "none") -> list:
         cfg = load_config(
             None,
             {
+                "tracking": {"cascade": cascade},
                 "target": {"encounter_m": encounter_m, "reid_swap_margin": 0.0},  # the check alone
                 "reid": {"background": False, "activation_s": 0.0, "min_positive": 10},
             },
@@ -569,6 +600,8 @@ def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
         assert abs(states[k].position_world_m[1] - target_y(k)) < 0.3, f"frame {k}: following the passer-by"
     states, tm = run(0.0)
     assert abs(states[-1].position_world_m[1] - target_y(109)) > 1.0, "no swap: nothing was tested"
+    states, tm = run(0.0, "confirmed")
+    assert all(abs(states[k].position_world_m[1] - target_y(k)) < 0.3 for k in range(80, 110))
 
 
 def test_the_own_track_back_on_a_passer_by_is_refused_for_the_one_the_reidentifier_knows():
@@ -767,6 +800,54 @@ def test_a_target_who_turns_on_the_spot_is_taken_back_on_the_track_that_took_the
     for k in range(lost + 1, 60):
         assert states[k].target_id == 1 and abs(states[k].position_world_m[1] - steps[k][0].xy[1]) < 0.3, k
     assert _target_run(steps, {"alone_return_s": 0.0}, tracking_over=twin)[-1].status == TargetStatus.LOST
+
+
+def test_a_track_born_in_the_gate_at_the_loss_stays_in_it_for_the_reidentifier():
+    """target.births_in_gate: the target (tall, light clothes) walks across at 1.2 m/s and turns back at 2 m/s;
+    the own track overshoots and is lost, a new track takes the person up inside the gate, and the gate's centre
+    coasts on the other way, faster away from the person than it grows. The re-identifier scores the new track
+    about +1 from the first frame; it is taken back at once, with the restart rule off (alone_return_s 0), because
+    it was born inside the gate. Without the rule it stays outside the gate until the gate covers the scene."""
+    from lopf.tracking.target import TargetManager
+
+    rng = np.random.default_rng(5)
+    looks = {True: rng.uniform(0, 0.05, N_SHAPE), False: rng.uniform(0, 0.05, N_SHAPE)}
+
+    def person(x: float, y: float, tall: bool) -> Observation:
+        return Observation(np.array([x, y]), 0.9, _looking(rng, looks, x, y, tall))
+
+    steps = []
+    for k in range(100):  # someone else stands 3 m aside: the re-identifier's negatives
+        y = 0.0 if k < 60 else (0.12 * (k - 60) if k < 75 else 1.8 - 0.2 * (k - 75))
+        steps.append([person(3.0, y, True), person(3.0, -3.0, False)])
+
+    def run(births: bool) -> list:
+        cfg = load_config(
+            None,
+            {
+                "target": {"births_in_gate": births, "alone_return_s": 0.0},
+                "tracking": {"twin_m": 0.4},  # the turn outruns the own track (as in the restart test)
+                "reid": {"background": False, "activation_s": 0.0, "min_positive": 10},
+            },
+        )
+        reid = Reidentifier(cfg.reid)
+        tr, tm = Tracker(cfg.tracking), TargetManager(cfg.target, reid)
+        out = []
+        try:
+            for k, people in enumerate(steps):
+                tracks = tr.step(int(k * 1e8), people, [])
+                out.append(tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4)))
+        finally:
+            reid.close()
+        return out
+
+    states = run(True)
+    lost = next(k for k, s in enumerate(states) if s.status == TargetStatus.LOST)
+    assert states[lost + 1].status == TargetStatus.REACQUIRED and states[lost + 1].target_id == 1
+    for k in range(lost + 1, 100):
+        assert abs(states[k].position_world_m[1] - steps[k][0].xy[1]) < 0.3, k
+    states = run(False)
+    assert all(s.status == TargetStatus.LOST for s in states[lost : lost + 20])
 
 
 def test_someone_who_vanished_where_a_track_comes_back_is_not_taken_for_the_lost_target():

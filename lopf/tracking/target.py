@@ -136,6 +136,7 @@ class TargetManager:
         self._refused = 0  # frames in a row the re-identifier refused the own track coming back
         self._near: set[int] = set()  # while lost: tracks that came near the own track or the gate's centre
         self._born: dict[int, int] = {}  # tracks born inside the gate lately: id -> stamp
+        self._born_inside: dict[int, int] = {}  # ... and those born where someone else was last seen, too
         self._seen: dict[int, tuple[int, np.ndarray]] = {}  # every track's last detection lately: id -> (stamp, xy)
         self._steady: set[int] = set()  # while lost: tracks of people apart from the target, seen every frame since
         self._suspects: set[int] = set()  # while lost: tracks beside the target when it was lost (maybe swapped)
@@ -309,12 +310,16 @@ class TargetManager:
         other = np.array([r.track_id in self.others for r, _ in cands])
         whole_scene = radius >= cfg.max_gate_m
         if self.reid is not None and self.reid.ready:
+            # inside the gate: now, or at birth about the loss (the track has followed that person since)
+            born_after = self.lost_since_ns - int(RESTART_BEFORE_S * 1e9)
+            born = [self._born_inside.get(r.track_id, born_after - 1) >= born_after for r, _ in cands]
+            inside = (d <= radius) | (np.array(born, dtype=bool) & cfg.births_in_gate)
             scores = self.reid.scores([r.detection for r, _ in cands])
             self.verdicts = [(r.track_id, float(s)) for (r, _), s in zip(cands, scores, strict=True)]
             # someone seen beside the target is taken only on a clear verdict (the tracker may have swapped ids)
             ok = (scores > cfg.reid_threshold) & (~other | (scores > cfg.reid_threshold + cfg.reid_other_margin))
             if not whole_scene:
-                ok &= d <= radius
+                ok &= inside
             if ok.any():
                 i = (
                     int(np.argmax(np.where(ok, scores, -np.inf)))
@@ -329,7 +334,7 @@ class TargetManager:
             means, long = self._mean_verdicts(stamp_ns, cands, scores)
             fresh = ~other & long & (means > cfg.reid_threshold - cfg.reid_relax)
             if not whole_scene:
-                fresh &= d <= radius
+                fresh &= inside
             if not fresh.any():
                 return
             i = int(np.argmax(np.where(fresh, means, -np.inf)))
@@ -503,14 +508,17 @@ class TargetManager:
         return False
 
     def _note_births(self, stamp_ns: int, by_id: dict) -> None:
-        """Remember the tracks born this frame inside the target's gate (for `_restarted`), for a while; not one
-        born where someone else's track was last seen lately (that person, back on a new track, may be it)."""
+        """Remember the tracks born this frame inside the target's gate, for a while: for `_restarted` not one born
+        where someone else's track was last seen lately (that person, back on a new track, may be it); for the
+        re-identifier's gate (`births_in_gate`) every one (it tells the two apart)."""
         keep = int((self.cfg.alone_return_s + RESTART_BEFORE_S) * 1e9)
         self._born = {k: v for k, v in self._born.items() if stamp_ns - v <= keep and k in by_id}
         self._seen = {k: v for k, v in self._seen.items() if stamp_ns - v[0] <= keep}
         radius, centre = self._gate_radius(stamp_ns), self.smoother.position
+        self._born_inside = {k: v for k, v in self._born_inside.items() if stamp_ns - v <= keep and k in by_id}
         for r, t in by_id.values():
             if r.born_ns == stamp_ns and np.linalg.norm(t.position_m[:2] - centre) <= radius:
+                self._born_inside[r.track_id] = stamp_ns
                 if not self._theirs(t.position_m[:2], centre, by_id):
                     self._born[r.track_id] = stamp_ns
         for r, t in by_id.values():

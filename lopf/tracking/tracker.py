@@ -1,6 +1,8 @@
 """Multi-person tracking in the world frame (paper §III-B): a filter per person (UKF, or particle filter), one
 global-nearest-neighbour assignment per frame over gated Mahalanobis costs, and the track lifecycle
-tentative -> confirmed -> lost -> removed, with ids from the tracker's own counter.
+tentative -> confirmed -> lost -> removed, with ids from the tracker's own counter. With `cascade` the assignment
+runs in stages, established tracks first (DeepSORT's matching cascade): a track born a few frames ago, whose gate is
+wide, takes only what those left.
 
 A confirmed track that no person detection matched may take a weaker cluster (person probability above
 `weak_score`) inside its gate: a person the classifier doubts for a frame, or one standing still against a
@@ -86,14 +88,28 @@ class Tracker:
             t.detection, t.detection_world, t.weak = None, None, False
         if dt > 0:
             self.bank.predict(min(dt, cfg.max_predict_s))
-        # 1) person detections: one optimal assignment over the gated costs
-        matched = self._associate(people, [t.state != TrackState.REMOVED for t in self.tracks], cfg.gate_chi2, stamp_ns)
+        # 1) person detections: one optimal assignment over the gated costs (with a cascade, the established tracks
+        # first, and the rest then among what those left)
+        first = {
+            "none": lambda t: t.state != TrackState.REMOVED,
+            "confirmed": lambda t: t.state == TrackState.CONFIRMED,
+            "tracked": lambda t: t.state in (TrackState.CONFIRMED, TrackState.LOST),
+        }[cfg.cascade]
+        stage1 = [first(t) for t in self.tracks]
+        matched = self._associate(people, stage1, cfg.gate_chi2, stamp_ns)
         unmatched = [j for j in range(len(people)) if j not in matched.values()]
         # 1b) a person detection no track took, right beside a confirmed track, is that person: a piece of them
         # when the track took another detection (the cluster split), their new position when it took none (the
         # person sped up past the gate); it starts no track of its own
         if cfg.twin_m > 0 and unmatched:
             unmatched = self._twins(people, unmatched, matched, stamp_ns)
+        # 1c) the cascade's second stage: the other tracks among the detections left
+        if cfg.cascade != "none" and unmatched:
+            rest = [not e and t.state != TrackState.REMOVED for e, t in zip(stage1, self.tracks, strict=True)]
+            sub = self._associate([people[j] for j in unmatched], rest, cfg.gate_chi2, stamp_ns)
+            taken = {unmatched[c] for c in sub.values()}
+            matched.update({r: unmatched[c] for r, c in sub.items()})
+            unmatched = [j for j in unmatched if j not in taken]
         # 2) confirmed tracks left over may take a weak cluster inside a tighter gate (a lost one may not: coasting,
         # it would be revived by whatever object its prediction runs into)
         if weak and cfg.weak_score < 1:
