@@ -541,6 +541,25 @@ def _looking(rng, looks: dict, x: float, y: float, tall: bool, n: int = 300) -> 
     )
 
 
+def _reid_run(steps, over: dict) -> tuple[list, object]:
+    """Tracker, target manager and a re-identifier trained in the frame loop and used at once, on world-frame
+    observations at 10 Hz with the sensor at the origin; `over`: the config sections changed. Returns the target
+    states and the target manager."""
+    from lopf.tracking.target import TargetManager
+
+    cfg = load_config(None, {**over, "reid": {"background": False, "activation_s": 0.0, "min_positive": 10}})
+    reid = Reidentifier(cfg.reid)
+    tr, tm = Tracker(cfg.tracking), TargetManager(cfg.target, reid)
+    out = []
+    try:
+        for k, people in enumerate(steps):
+            tracks = tr.step(int(k * 1e8), people, [])
+            out.append(tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4)))
+    finally:
+        reid.close()
+    return out, tm
+
+
 def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
     """target.encounter_*: the target (tall, light clothes) and a passer-by (short, dark) walk into each other,
     are one cluster for half a second, and both turn back: the target's track, going on as it was, takes the
@@ -549,7 +568,6 @@ def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
     (encounter_m 0) lopf follows the passer-by. The swap is made with one assignment over all tracks (tracking.cascade:
     none): with the default cascade the target's track, confirmed, is assigned first when they part, takes the
     target, and no swap happens."""
-    from lopf.tracking.target import TargetManager
 
     rng = np.random.default_rng(3)
     looks = {True: rng.uniform(0, 0.05, N_SHAPE), False: rng.uniform(0, 0.05, N_SHAPE)}  # two shapes
@@ -570,24 +588,9 @@ def test_a_swap_at_an_encounter_is_undone_by_the_reidentifier():
             steps.append([person(3.0, ya, tall=True), person(3.0, yb, tall=False)])
 
     def run(encounter_m: float, cascade: str = "none") -> list:
-        cfg = load_config(
-            None,
-            {
-                "tracking": {"cascade": cascade},
-                "target": {"encounter_m": encounter_m, "reid_swap_margin": 0.0},  # the check alone
-                "reid": {"background": False, "activation_s": 0.0, "min_positive": 10},
-            },
-        )
-        reid = Reidentifier(cfg.reid)
-        tr, tm = Tracker(cfg.tracking), TargetManager(cfg.target, reid)
-        out = []
-        try:
-            for k, people in enumerate(steps):
-                tracks = tr.step(int(k * 1e8), people, [])
-                out.append(tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4)))
-            assert reid.ready
-        finally:
-            reid.close()
+        target = {"encounter_m": encounter_m, "reid_swap_margin": 0.0}  # the check alone
+        out, tm = _reid_run(steps, {"tracking": {"cascade": cascade}, "target": target})
+        assert tm.reid.ready
         return out, tm
 
     def target_y(k: int) -> float:
@@ -808,7 +811,6 @@ def test_a_track_born_in_the_gate_at_the_loss_stays_in_it_for_the_reidentifier()
     coasts on the other way, faster away from the person than it grows. The re-identifier scores the new track
     about +1 from the first frame; it is taken back at once, with the restart rule off (alone_return_s 0), because
     it was born inside the gate. Without the rule it stays outside the gate until the gate covers the scene."""
-    from lopf.tracking.target import TargetManager
 
     rng = np.random.default_rng(5)
     looks = {True: rng.uniform(0, 0.05, N_SHAPE), False: rng.uniform(0, 0.05, N_SHAPE)}
@@ -822,24 +824,9 @@ def test_a_track_born_in_the_gate_at_the_loss_stays_in_it_for_the_reidentifier()
         steps.append([person(3.0, y, True), person(3.0, -3.0, False)])
 
     def run(births: bool) -> list:
-        cfg = load_config(
-            None,
-            {
-                "target": {"births_in_gate": births, "alone_return_s": 0.0},
-                "tracking": {"twin_m": 0.4},  # the turn outruns the own track (as in the restart test)
-                "reid": {"background": False, "activation_s": 0.0, "min_positive": 10},
-            },
-        )
-        reid = Reidentifier(cfg.reid)
-        tr, tm = Tracker(cfg.tracking), TargetManager(cfg.target, reid)
-        out = []
-        try:
-            for k, people in enumerate(steps):
-                tracks = tr.step(int(k * 1e8), people, [])
-                out.append(tm.step(int(k * 1e8), tr.tracks, tracks, np.eye(4)))
-        finally:
-            reid.close()
-        return out
+        target = {"births_in_gate": births, "alone_return_s": 0.0}
+        tracking = {"twin_m": 0.4}  # the turn outruns the own track (as in the restart test)
+        return _reid_run(steps, {"target": target, "tracking": tracking})[0]
 
     states = run(True)
     lost = next(k for k, s in enumerate(states) if s.status == TargetStatus.LOST)
