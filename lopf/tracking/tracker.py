@@ -106,7 +106,8 @@ class Tracker:
         # 1c) the cascade's second stage: the other tracks among the detections left
         if cfg.cascade != "none" and unmatched:
             rest = [not e and t.state != TrackState.REMOVED for e, t in zip(stage1, self.tracks, strict=True)]
-            sub = self._associate([people[j] for j in unmatched], rest, cfg.gate_chi2, stamp_ns)
+            everyone = self._candidates(people)  # the particle filter weighs its particles on all of them
+            sub = self._associate([people[j] for j in unmatched], rest, cfg.gate_chi2, stamp_ns, candidates=everyone)
             taken = {unmatched[c] for c in sub.values()}
             matched.update({r: unmatched[c] for r, c in sub.items()})
             unmatched = [j for j in unmatched if j not in taken]
@@ -160,14 +161,22 @@ class Tracker:
             self.tracks = [t for t, a in zip(self.tracks, alive, strict=True) if a]
         return self.output()
 
+    @staticmethod
+    def _candidates(obs: list[Observation]) -> tuple[np.ndarray, np.ndarray | None]:
+        """Positions (D, 2) and appearances (D, A) or None of observations."""
+        apps = [o.appearance for o in obs]
+        return np.array([o.xy for o in obs]), (np.array(apps) if all(a is not None for a in apps) else None)
+
     def _associate(
-        self, obs: list[Observation], eligible: list[bool], chi2: float, stamp_ns: int, is_weak=False
+        self, obs: list[Observation], eligible: list[bool], chi2: float, stamp_ns: int, is_weak=False, candidates=None
     ) -> dict:
-        """Assign observations to eligible tracks and update those; returns {track row: observation index}."""
+        """Assign observations to eligible tracks and update those; returns {track row: observation index}.
+        `candidates`: positions and appearances of the frame's observations the filter weighs its update on (the
+        particle filter; default those of `obs`)."""
         if not obs or not self.tracks or not any(eligible):
             return {}
         zp, S = self.bank.gating()
-        z = np.array([o.xy for o in obs])
+        z, app = self._candidates(obs)
         cost = mahalanobis2(z, zp, S)
         diff = z[None] - zp[:, None]
         dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
@@ -176,8 +185,6 @@ class Tracker:
             confirmed = np.array([t.state == TrackState.CONFIRMED for t in self.tracks])
             near = (cost < self.cfg.own_chi2) & allowed & confirmed[:, None]
             allowed &= ~(near.sum(axis=0) == 1)[None, :] | near
-        apps = [o.appearance for o in obs]
-        app = np.array(apps) if all(a is not None for a in apps) else None
         app_cost = self.bank.appearance_cost(app) if app is not None else None
         total = cost if app_cost is None else cost + self.cfg.appearance_weight * app_cost
         if self.cfg.cost == "likelihood":  # the Gaussian's normaliser, against the measurement's own
@@ -188,7 +195,7 @@ class Tracker:
             return {}
         rows = np.array([r for r, _ in pairs])
         cols = np.array([c for _, c in pairs])
-        self.bank.update(rows, z[cols], None if app is None else app[cols], (z, app))
+        self.bank.update(rows, z[cols], None if app is None else app[cols], candidates or (z, app))
         self._took(pairs, obs, stamp_ns, is_weak)
         return dict(pairs)
 
