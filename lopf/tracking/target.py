@@ -135,8 +135,8 @@ class TargetManager:
         self._scored: dict[int, list] = {}  # while lost: track id -> [scored since, [(stamp, verdict), ...]]
         self._refused = 0  # frames in a row the re-identifier refused the own track coming back
         self._near: set[int] = set()  # while lost: tracks that came near the own track or the gate's centre
-        self._born: dict[int, int] = {}  # tracks born inside the gate lately: id -> stamp
-        self._born_inside: dict[int, int] = {}  # ... and those born where someone else was last seen, too
+        # tracks born inside the gate lately: id -> (stamp, born where someone else's track was last seen)
+        self._born: dict[int, tuple[int, bool]] = {}
         self._seen: dict[int, tuple[int, np.ndarray]] = {}  # every track's last detection lately: id -> (stamp, xy)
         self._steady: set[int] = set()  # while lost: tracks of people apart from the target, seen every frame since
         self._suspects: set[int] = set()  # while lost: tracks beside the target when it was lost (maybe swapped)
@@ -311,9 +311,8 @@ class TargetManager:
         whole_scene = radius >= cfg.max_gate_m
         if self.reid is not None and self.reid.ready:
             # inside the gate: now, or at birth about the loss (the track has followed that person since)
-            born_after = self.lost_since_ns - int(RESTART_BEFORE_S * 1e9)
-            born = [self._born_inside.get(r.track_id, born_after - 1) >= born_after for r, _ in cands]
-            inside = (d <= radius) | (np.array(born, dtype=bool) & cfg.births_in_gate)
+            born = [cfg.births_in_gate and self._born_about_loss(r.track_id, theirs_too=True) for r, _ in cands]
+            inside = (d <= radius) | np.array(born, dtype=bool)
             scores = self.reid.scores([r.detection for r, _ in cands])
             self.verdicts = [(r.track_id, float(s)) for (r, _), s in zip(cands, scores, strict=True)]
             # someone seen beside the target is taken only on a clear verdict (the tracker may have swapped ids)
@@ -494,12 +493,11 @@ class TargetManager:
         prediction, and a new track took them up): like the own track back alone, it is taken back without the
         re-identifier (which has seen the person from one side only), even when it was counted among the others
         (it stood too far from the target's lagging track). Returns whether it was."""
-        born_after = self.lost_since_ns - int(RESTART_BEFORE_S * 1e9)
         for rt in cands:
             r, t = rt
             if (
                 r.track_id == self.track_id
-                or self._born.get(r.track_id, born_after - 1) < born_after
+                or not self._born_about_loss(r.track_id, theirs_too=False)
                 or not self._near - self._steady <= {r.track_id}
             ):
                 continue
@@ -512,18 +510,25 @@ class TargetManager:
         where someone else's track was last seen lately (that person, back on a new track, may be it); for the
         re-identifier's gate (`births_in_gate`) every one (it tells the two apart)."""
         keep = int((self.cfg.alone_return_s + RESTART_BEFORE_S) * 1e9)
-        self._born = {k: v for k, v in self._born.items() if stamp_ns - v <= keep and k in by_id}
+        self._born = {k: v for k, v in self._born.items() if stamp_ns - v[0] <= keep and k in by_id}
         self._seen = {k: v for k, v in self._seen.items() if stamp_ns - v[0] <= keep}
         radius, centre = self._gate_radius(stamp_ns), self.smoother.position
-        self._born_inside = {k: v for k, v in self._born_inside.items() if stamp_ns - v <= keep and k in by_id}
         for r, t in by_id.values():
             if r.born_ns == stamp_ns and np.linalg.norm(t.position_m[:2] - centre) <= radius:
-                self._born_inside[r.track_id] = stamp_ns
-                if not self._theirs(t.position_m[:2], centre, by_id):
-                    self._born[r.track_id] = stamp_ns
+                self._born[r.track_id] = (stamp_ns, self._theirs(t.position_m[:2], centre, by_id))
         for r, t in by_id.values():
             if r.detection is not None:
                 self._seen[r.track_id] = (stamp_ns, t.position_m[:2].copy())
+
+    def _born_about_loss(self, track_id: int, theirs_too: bool) -> bool:
+        """Whether the track was born inside the gate `RESTART_BEFORE_S` before the loss or since (with
+        `theirs_too`, also where someone else's track was last seen)."""
+        stamp, theirs = self._born.get(track_id, (None, True))
+        return (
+            stamp is not None
+            and stamp >= self.lost_since_ns - int(RESTART_BEFORE_S * 1e9)
+            and (theirs_too or not theirs)
+        )
 
     def _theirs(self, xy: np.ndarray, centre: np.ndarray, by_id: dict) -> bool:
         """Whether someone else's track (one of the others) was last seen lately nearer to `xy` than the gate's

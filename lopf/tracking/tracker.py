@@ -57,6 +57,14 @@ def appearance_vector(d: Detection) -> np.ndarray | None:
     return np.concatenate([d.intensity_hist, d.features[2 : 2 + 98]])
 
 
+# the tracks assigned in the first stage, by `cascade` (the tracker keeps no removed track between frames)
+FIRST_STAGE = {
+    "none": {TrackState.TENTATIVE, TrackState.CONFIRMED, TrackState.LOST},
+    "confirmed": {TrackState.CONFIRMED},
+    "tracked": {TrackState.CONFIRMED, TrackState.LOST},
+}
+
+
 class Tracker:
     def __init__(self, cfg):
         from lopf.tracking.pf import ParticleBank
@@ -90,12 +98,7 @@ class Tracker:
             self.bank.predict(min(dt, cfg.max_predict_s))
         # 1) person detections: one optimal assignment over the gated costs (with a cascade, the established tracks
         # first, and the rest then among what those left)
-        first = {
-            "none": lambda t: t.state != TrackState.REMOVED,
-            "confirmed": lambda t: t.state == TrackState.CONFIRMED,
-            "tracked": lambda t: t.state in (TrackState.CONFIRMED, TrackState.LOST),
-        }[cfg.cascade]
-        stage1 = [first(t) for t in self.tracks]
+        stage1 = [t.state in FIRST_STAGE[cfg.cascade] for t in self.tracks]
         matched = self._associate(people, stage1, cfg.gate_chi2, stamp_ns)
         unmatched = [j for j in range(len(people)) if j not in matched.values()]
         # 1b) a person detection no track took, right beside a confirmed track, is that person: a piece of them
@@ -105,7 +108,7 @@ class Tracker:
             unmatched = self._twins(people, unmatched, matched, stamp_ns)
         # 1c) the cascade's second stage: the other tracks among the detections left
         if cfg.cascade != "none" and unmatched:
-            rest = [not e and t.state != TrackState.REMOVED for e, t in zip(stage1, self.tracks, strict=True)]
+            rest = [not e for e in stage1]
             everyone = self._candidates(people)  # the particle filter weighs its particles on all of them
             sub = self._associate([people[j] for j in unmatched], rest, cfg.gate_chi2, stamp_ns, candidates=everyone)
             taken = {unmatched[c] for c in sub.values()}
