@@ -164,11 +164,14 @@ def test_every_scenario_starts_as_a_following_task(name: str):
 
 def test_every_seed_builds():
     """Fresh seeds are how lopf is judged: the crowded rooms build for seeds 0-69, among them ones whose first
-    furnishing leaves the target no lap (the room is furnished again)."""
+    furnishing leaves the target no lap (the room is furnished again), and `standing` too."""
     for name in ("cluttered-3", "cluttered-4"):
         for seed in range(70):
             spec = make_scenario(name, seed=seed, frames=1)
             assert spec.people and spec.frames == 1, (name, seed)
+    # seeds whose first furnishing of the room left no lap, as found: `standing` 8006, 1546, 4248 and 4472
+    for seed in (8006, 1546, 4248, 4472):
+        assert make_scenario("standing", seed=seed, frames=1).people
 
 
 def test_crossers_do_not_start_inside_each_other():

@@ -128,13 +128,13 @@ def _lapping(lay, rng, seconds, center, radii, n_others=0):
     raise RuntimeError("no lap with room for the robot behind the target")
 
 
-def _furnished_lap(rng, furnish_room, lap, n_others=0):
+def _furnished_lap(rng, furnish_room, lap, n_others=0, seconds=62.0):
     """A room (furnish_room(rng)) with a lap for the target; the room is furnished anew, a few times at most,
     when its things leave no lap with room for the robot behind the target."""
     for _ in range(7):
         lay = furnish_room(rng)
         try:
-            return (lay, *_lapping(lay, rng, 62.0, *lap, n_others=n_others))
+            return (lay, *_lapping(lay, rng, seconds, *lap, n_others=n_others))
         except RuntimeError:
             continue
     raise RuntimeError("no furnishing of the room leaves a lap with room for the robot behind the target")
@@ -262,8 +262,13 @@ def leave_reenter(rng):
 
 def standing(rng):
     lap = ((5.0, 0.0), (2.8, 2.0))
-    lay = room(rng, width=8.0, length=10.0, n_things=int(rng.integers(8, 14)), keep_area=(lap[0], (2.9, 2.1)))
-    people, robot = _lapping(lay, rng, 40.0, *lap, n_others=1)
+    lay, people, robot = _furnished_lap(
+        rng,
+        lambda r: room(r, width=8.0, length=10.0, n_things=int(r.integers(8, 14)), keep_area=(lap[0], (2.9, 2.1))),
+        lap,
+        n_others=1,
+        seconds=40.0,
+    )
     target = people[0]
     arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(np.asarray(target.path), axis=0), axis=1))])
     k = int(np.searchsorted(arc, rng.uniform(3.0, 6.0)))  # a few metres on, the target stands still
