@@ -137,6 +137,9 @@ reid:
   shipped_weight: 0.5  # weight of the shipped negatives against seen people
   C: 10.0  # SVM regularisation
   cue_weight: 8.0  # weight of the identity cues (height, width, clothes) against shape
+  across_views: true  # a candidate walking a way the target was not seen walking (toward the sensor, not away) may also pass by a second model, without the cues that change between front and back
+  view_min_samples: 5  # ... seen walking that way in at least this many samples
+  standing_mps: 0.3  # ... slower than this: standing, facing unknown
   background: true  # train in a background thread
   activation_s: 0.5  # a model trained at sensor time t is used from t + this
 following:

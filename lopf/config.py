@@ -391,6 +391,13 @@ class ReidConfig(Strict):
     cue_weight: float = Field(
         8.0, gt=0, description="weight of the identity cues (height, width, clothes) against shape"
     )
+    across_views: bool = Field(
+        True,
+        description="a candidate walking a way the target was not seen walking (toward the sensor, not away) may "
+        "also pass by a second model, without the cues that change between front and back",
+    )
+    view_min_samples: int = Field(5, ge=1, description="... seen walking that way in at least this many samples")
+    standing_mps: float = Field(0.3, ge=0, description="... slower than this: standing, facing unknown")
     background: bool = Field(True, description="train in a background thread")
     activation_s: float = Field(0.5, ge=0, description="a model trained at sensor time t is used from t + this")
 

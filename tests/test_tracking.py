@@ -1444,3 +1444,81 @@ def test_ukf_survives_a_covariance_made_indefinite_by_rounding():
     P[0, 3, 4] = P[0, 4, 3] = 2e-4  # not positive definite
     s = b.sigmas(x, P)
     assert s.shape == (1, 11, 5) and np.isfinite(s).all()
+
+
+def test_the_target_coming_back_facing_the_sensor_is_known_across_views():
+    """reid.across_views: the target is followed walking away (its back: a backpack brightens the torso and
+    deepens the body, and the field of view cuts the head close by), leaves for 7 s, and comes back walking
+    toward the sensor, showing its front. The model of the back refuses the front; scored by the model without
+    the cues that change between front and back, the target is taken back, under its id, and a stranger who
+    walks in beside it at the same time is not."""
+    from lopf.tracking.reid import VIEWS, view_of
+    from lopf.tracking.target import TargetManager
+
+    ways = [
+        view_of(np.array([3.0, 1.0]), np.array(v), np.array([1.0, 1.0]), 0.3)
+        for v in ((1, 0), (-1, 0), (0, 1), (0.1, 0))
+    ]
+    assert [VIEWS[w] for w in ways] == ["away", "toward", "across", "standing"]
+    rng = np.random.default_rng(7)
+    shape_of = {"target": rng.uniform(0, 0.05, N_SHAPE), "stranger": rng.uniform(0, 0.05, N_SHAPE)}
+    shape_of["front"] = shape_of["target"] + 0.2 * (rng.uniform(0, 0.05, N_SHAPE) - shape_of["target"])  # in part
+    # top, box height, width, depth, legs and torso intensity
+    cues_of = {
+        "back": (1.40, 1.40, 0.50, 0.38, 14.0, 35.0),
+        "front": (1.56, 1.56, 0.50, 0.31, 14.0, 71.0),
+        "stranger": (1.62, 1.62, 0.44, 0.30, 40.0, 60.0),
+    }
+
+    def seen(who: str, look: str, xy) -> Detection:
+        top, h, w, depth, legs, torso = np.array(cues_of[look]) + rng.normal(0, [0.02, 0.02, 0.02, 0.02, 1.5, 1.5])
+        return Detection(
+            np.array([*xy, 0.8]),
+            np.array([depth, w, h]),
+            0.0,
+            0.95,
+            300,
+            features=np.r_[300, np.hypot(*xy), shape_of[who] + rng.normal(0, 0.005, N_SHAPE)],
+            top_m=top,
+            intensity_profile=np.array([legs, torso]),
+        )
+
+    def run(across: bool) -> tuple[list, TargetManager]:
+        cfg = load_config(
+            None,
+            {
+                "target": {"select": "id", "id": 1},
+                "reid": {"background": False, "activation_s": 0.0, "min_positive": 10, "across_views": across},
+            },
+        )
+        reid = Reidentifier(cfg.reid)
+        tm = TargetManager(cfg.target, reid)
+        out = []
+        try:
+            for k in range(170):
+                stamp, rows = int(k * 1e8), []
+                if k < 60:  # walking away at 1 m/s
+                    xy = np.array([2.0 + 0.1 * k, 0.0])
+                    rows.append((1, xy, np.array([1.0, 0.0]), seen("target", "back", xy)))
+                elif k >= 130:  # back, walking toward the sensor beside a stranger
+                    xy = np.array([8.0 - 0.1 * (k - 130), 0.5])
+                    rows.append((3, xy, np.array([-1.0, 0.0]), seen("front", "front", xy)))
+                    xy2 = xy + [0.0, -1.6]
+                    rows.append((4, xy2, np.array([-1.0, 0.0]), seen("stranger", "stranger", xy2)))
+                confirmed = TrackState.CONFIRMED
+                records = [TrackRecord(tid, confirmed, 0, stamp, stamp, detection=d) for tid, _, _, d in rows]
+                tracks = [Track(tid, confirmed, np.array([*xy, 0.9]), v) for tid, xy, v, _ in rows]
+                out.append(tm.step(stamp, records, tracks, np.eye(4)))
+            assert reid.ready and reid.model.views == (frozenset({1}) if across else frozenset())  # walking away
+        finally:
+            reid.close()
+        return out, tm
+
+    states, tm = run(True)
+    assert states[59].status == TargetStatus.TRACKING and states[100].status == TargetStatus.LOST
+    assert tm.track_id == 3 and states[-1].target_id == 1 and tm.recaptures == 1
+    first = next(k for k, s in enumerate(states) if k > 60 and s.status != TargetStatus.LOST)
+    assert first <= 140, f"taken back only {(first - 130) / 10} s after coming back"
+    states, tm = run(False)
+    # the back's model alone scores the front below the threshold, and not far enough above the stranger
+    assert tm.track_id != 3 and states[-1].status == TargetStatus.LOST

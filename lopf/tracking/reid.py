@@ -14,6 +14,14 @@ points and the nearest range) say how far a person is, not who: they are left ou
 standardised; the cues are weighted so that, together, they count `cue_weight` times as much as the 399 shape
 values in the RBF kernel.
 
+Views (`across_views`): a person followed from behind shows the back; coming back, the front. Some cues change
+between the two: what is carried on the back (the torso's intensity, the body's depth), and the top (the field of
+view cuts the head of a person near by, and a person followed is near by). Each target sample keeps the way the
+target was walking, seen from the sensor (away, toward, across, or standing: facing unknown), and each training
+also fits a second model without those cues; a candidate walking a way the target was not seen walking (in
+`view_min_samples` samples) gets the higher of the two models' verdicts (with nothing on the back, the cues of the
+front may match too, and then the full model knows more).
+
 A model trained at sensor time t is put to use at the first frame at or after t + `activation_s`: the result
 of a run does not depend on how fast the machine trains (offline runs wait for it there, live ones never have
 to).
@@ -37,6 +45,9 @@ N_SHAPE = 399  # f3 (98), f4 (45), f5 (256)
 
 
 N_CUES = 6
+VIEWS = ("standing", "away", "toward", "across")  # how a person walks, seen from the sensor
+VIEW_CUES = (0, 1, 3, 5)  # cues that change between front and back: top, box height, depth, torso intensity
+_ACROSS_DROP = np.array([N_SHAPE + c for c in VIEW_CUES])
 _BAND_MIDS = np.array([2.5, 7.5, 15, 27.5, 42.5, 62.5, 87.5, 150.0])  # a typical intensity of each band
 
 
@@ -62,6 +73,17 @@ def reid_vector(d: Detection) -> np.ndarray:
     return np.concatenate([shape.astype(np.float64), cue_vector(d)])
 
 
+def view_of(xy: np.ndarray, velocity: np.ndarray, sensor_xy: np.ndarray, standing_mps: float) -> int:
+    """Index into VIEWS of a person at `xy` walking at `velocity`, seen from `sensor_xy` (all on the ground)."""
+    speed = float(np.hypot(velocity[0], velocity[1]))
+    ray = np.asarray(xy[:2], dtype=float) - np.asarray(sensor_xy[:2], dtype=float)
+    reach = float(np.hypot(ray[0], ray[1]))
+    if speed < standing_mps or reach < 1e-6:
+        return 0
+    cos = float(velocity[0] * ray[0] + velocity[1] * ray[1]) / (speed * reach)
+    return 1 if cos > 0.5 else 2 if cos < -0.5 else 3
+
+
 def shipped_negatives() -> Path:
     return Path(str(resources.files("lopf") / "data" / "reid_negatives.npz"))
 
@@ -71,9 +93,18 @@ class ReidModel:
 
     def __init__(self, svm, mean: np.ndarray, scale: np.ndarray, n_pos: int, n_neg: int):
         self.svm, self.mean, self.scale, self.n_pos, self.n_neg = svm, mean, scale, n_pos, n_neg
+        self.across: ReidModel | None = None  # the model without the view-dependent cues
+        self.views: frozenset[int] = frozenset()  # the views the target was seen in (enough samples of each)
 
-    def decision(self, X: np.ndarray) -> np.ndarray:
-        return self.svm.decision_function((X - self.mean) / self.scale)
+    def decision(self, X: np.ndarray, views: np.ndarray | None = None) -> np.ndarray:
+        """Decision values of raw feature rows; with `views` (one per row), rows of a view the target was not
+        seen in get the higher of this model's verdict and that of the model without the view-dependent cues."""
+        out = self.svm.decision_function((X - self.mean) / self.scale)
+        if views is not None and self.across is not None:
+            unseen = ~np.isin(views, list(self.views))
+            if unseen.any():
+                out[unseen] = np.maximum(out[unseen], self.across.decision(np.delete(X[unseen], _ACROSS_DROP, axis=1)))
+        return out
 
 
 def fit_model(pos: np.ndarray, neg: np.ndarray, weights: np.ndarray, C: float, cue_weight: float = 8.0) -> ReidModel:
@@ -101,6 +132,7 @@ class Reidentifier:
     def __init__(self, cfg, negatives_path: Path | None = None):
         self.cfg = cfg
         self.pos: deque = deque(maxlen=cfg.max_samples)
+        self.pos_view: deque = deque(maxlen=cfg.max_samples)  # the view (VIEWS) of each target sample
         self.neg: deque = deque(maxlen=cfg.max_samples)  # (features, person id)
         self.fixed = self._load_negatives(negatives_path)
         self.model: ReidModel | None = None
@@ -130,12 +162,14 @@ class Reidentifier:
         with np.load(path) as z:
             return np.asarray(z["features"], dtype=np.float64)
 
-    def observe(self, stamp_ns: int, target: Detection, others: list[tuple[int, Detection]]) -> None:
-        """Samples from a confident frame: the target's detection and those of other people (track ids)."""
+    def observe(self, stamp_ns: int, target: Detection, others: list[tuple[int, Detection]], view: int = 0) -> None:
+        """Samples from a confident frame: the target's detection (seen in `view`, an index into VIEWS) and those
+        of other people (track ids)."""
         if self._last_sample_ns is not None and (stamp_ns - self._last_sample_ns) * 1e-9 < self.cfg.sample_every_s:
             return
         self._last_sample_ns = stamp_ns
         self.pos.append(reid_vector(target))
+        self.pos_view.append(int(view))
         self._n_pos += 1
         for pid, d in others:
             self.neg.append((reid_vector(d), pid))
@@ -170,7 +204,8 @@ class Reidentifier:
         seen = np.array([f for f, _ in self.neg]) if self.neg else np.zeros((0, pos.shape[1]))
         neg = np.vstack([seen, self.fixed]) if len(self.fixed) else seen
         weights = np.r_[np.full(len(seen), 1.0), np.full(len(self.fixed), self.cfg.shipped_weight)]
-        job = (pos, neg, weights, self.cfg.C, self.cfg.cue_weight)
+        views = np.array(self.pos_view) if self.cfg.across_views else None
+        job = (pos, neg, weights, self.cfg.C, self.cfg.cue_weight, views)
         if self._pool is None:
             self._pending = (_done(self._fit(*job)), stamp_ns)
         else:
@@ -178,11 +213,17 @@ class Reidentifier:
         if self._pool is None:
             self.tick(stamp_ns)
 
-    def _fit(self, pos, neg, weights, C, cue_weight) -> ReidModel:
+    def _fit(self, pos, neg, weights, C, cue_weight, views) -> ReidModel:
         import time
 
         t0 = time.perf_counter()
         model = fit_model(pos, neg, weights, C, cue_weight)
+        if views is not None:
+            kinds, counts = np.unique(views, return_counts=True)
+            enough = counts >= self.cfg.view_min_samples
+            model.views = frozenset(int(k) for k in kinds[enough])
+            drop = lambda X: np.delete(X, _ACROSS_DROP, axis=1)  # noqa: E731
+            model.across = fit_model(drop(pos), drop(neg), weights, C, cue_weight)
         self.train_ms.append((time.perf_counter() - t0) * 1e3)
         return model
 
@@ -190,11 +231,13 @@ class Reidentifier:
     def ready(self) -> bool:
         return self.model is not None
 
-    def scores(self, detections: list[Detection]) -> np.ndarray:
-        """Decision values (> threshold: the target) of candidate detections; nan without a model."""
+    def scores(self, detections: list[Detection], views: list[int] | None = None) -> np.ndarray:
+        """Decision values (> threshold: the target) of candidate detections, seen in `views` (VIEWS; None: as
+        the target was); nan without a model."""
         if self.model is None or not detections:
             return np.full(len(detections), np.nan)
-        return self.model.decision(np.array([reid_vector(d) for d in detections]))
+        X = np.array([reid_vector(d) for d in detections])
+        return self.model.decision(X, None if views is None else np.asarray(views))
 
     def close(self) -> None:
         if self._pool is not None:

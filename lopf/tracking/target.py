@@ -50,7 +50,7 @@ import copy
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from lopf.tracking.reid import Reidentifier
+from lopf.tracking.reid import Reidentifier, view_of
 from lopf.tracking.tracker import TrackRecord
 from lopf.types import TargetState, TargetStatus, Track, TrackState
 
@@ -130,6 +130,7 @@ class TargetManager:
         self.last_ns: int | None = None
         self.others: set[int] = set()  # tracks seen beside the target: not the target
         self.z_m = 0.0
+        self._sensor_xy = np.zeros(2)
         self.select_point_w: np.ndarray | None = None
         self.recaptures = 0
         self._scored: dict[int, list] = {}  # while lost: track id -> [scored since, [(stamp, verdict), ...]]
@@ -154,6 +155,7 @@ class TargetManager:
         dt = 0.0 if self.last_ns is None else (stamp_ns - self.last_ns) * 1e-9
         self.last_ns = stamp_ns
         self.verdicts = []
+        self._sensor_xy = T_world_sensor[:2, 3]
         by_id = {t.track_id: (r, t) for r, t in zip(records, tracks, strict=True)}
         if self.status == TargetStatus.NONE:
             self._select(stamp_ns, by_id, T_world_sensor)
@@ -313,7 +315,7 @@ class TargetManager:
             # inside the gate: now, or at birth about the loss (the track has followed that person since)
             born = [cfg.births_in_gate and self._born_about_loss(r.track_id, theirs_too=True) for r, _ in cands]
             inside = (d <= radius) | np.array(born, dtype=bool)
-            scores = self.reid.scores([r.detection for r, _ in cands])
+            scores = self._scores(cands)
             self.verdicts = [(r.track_id, float(s)) for (r, _), s in zip(cands, scores, strict=True)]
             # someone seen beside the target is taken only on a clear verdict (the tracker may have swapped ids)
             ok = (scores > cfg.reid_threshold) & (~other | (scores > cfg.reid_threshold + cfg.reid_other_margin))
@@ -366,7 +368,7 @@ class TargetManager:
                 and r.detection is not None
                 and np.linalg.norm(t.position_m[:2] - centre) <= radius
             ]
-        scores = self.reid.scores([mine[0].detection] + [r.detection for r, _ in rivals])
+        scores = self._scores([mine, *rivals])
         self.verdicts = [(r.track_id, float(s)) for (r, _), s in zip([mine, *rivals], scores, strict=True)]
         own = float(scores[0])
         if rivals:
@@ -598,8 +600,18 @@ class TargetManager:
         if near and min(near) < self.cfg.confident_separation_m:
             return  # someone close by: the clusters might be mixed up
         self.reid.observe(
-            stamp_ns, r.detection, [(o.track_id, o.detection) for o, _ in others if o.detection is not None]
+            stamp_ns,
+            r.detection,
+            [(o.track_id, o.detection) for o, _ in others if o.detection is not None],
+            self._view(t),
         )
+
+    def _view(self, t: Track) -> int:
+        return view_of(t.position_m, t.velocity_mps, self._sensor_xy, self.reid.cfg.standing_mps)
+
+    def _scores(self, pairs: list) -> np.ndarray:
+        """The re-identifier's verdicts on (record, track) pairs, each scored for the way it walks."""
+        return self.reid.scores([r.detection for r, _ in pairs], [self._view(t) for _, t in pairs])
 
     def _state(self, T_ws: np.ndarray) -> TargetState:
         if self.status == TargetStatus.NONE:
