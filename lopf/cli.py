@@ -467,6 +467,11 @@ def eval_suite(
     )
     typer.echo(text)
     typer.echo(f"results: {folder}")
+    failed = [(n, sc, r) for n, by in raw.items() for sc, runs in by.items() for r in runs if "error" in r]
+    if failed:
+        for n, sc, r in failed:
+            typer.echo(f"error: {n}: {sc} seed {r['seed']} failed: {r['error']}", err=True)
+        raise typer.Exit(1)
 
 
 @app.command()

@@ -1378,6 +1378,36 @@ def test_eval_tables_show_every_seed_when_there_are_several():
     assert "| cluttered-4 | 0.990 | 0.738, 1 swap, 2 id changes, 3 wrong recaptures |" in text
 
 
+def test_a_run_that_fails_does_not_end_the_eval(tmp_path):
+    """A configuration whose runs raise (here: a checkpoint file that is not one) is reported run by run, in
+    eval.md, eval.json and on stderr, with a failing exit status; the other configuration's runs are all there."""
+    (tmp_path / "broken.pt").write_bytes(b"not a checkpoint")
+    (tmp_path / "broken.yaml").write_text(f"classifier:\n  checkpoint: {tmp_path / 'broken.pt'}\n")
+    out = tmp_path / "out"
+    proc = run_lopf(
+        "eval",
+        "truth-poses",
+        tmp_path / "broken.yaml",
+        "-s",
+        "standing",
+        "--seeds",
+        "21",
+        "-n",
+        5,
+        "--out",
+        out,
+        check=False,
+    )
+    assert proc.returncode == 1 and "standing seed 21 failed" in proc.stderr and "broken.pt" in proc.stderr
+    folder = next(out.iterdir())
+    runs = json.loads((folder / "eval.json").read_text())["runs"]
+    assert runs["truth-poses"]["standing"][0]["frames"] == 5
+    broken = next(by for name, by in runs.items() if name != "truth-poses")
+    assert "broken.pt" in broken["standing"][0]["error"]
+    text = (folder / "eval.md").read_text()
+    assert "Runs that failed" in text and "- standing seed 21:" in text
+
+
 def test_eval_gives_a_yaml_config_that_leaves_the_odometry_to_auto_kiss_icp(tmp_path):
     """The suite removes the simulator's poses, so `auto` would be a fixed sensor: a YAML file of overrides that
     says nothing of the odometry is evaluated with KISS-ICP, as `ours`; one that names a mode keeps it."""

@@ -91,27 +91,40 @@ def run_one(cfg: LopfConfig, scenario: str, seed: int, frames: int | None = None
     return out
 
 
+def run_guarded(cfg: LopfConfig, scenario: str, seed: int, frames: int | None = None) -> dict:
+    """run_one, or {"seed", "error"} when the run raised: one failed run does not end the others."""
+    try:
+        return run_one(cfg, scenario, seed, frames)
+    except Exception as err:  # reported in eval.md and eval.json, and by the exit status
+        return {"seed": seed, "error": f"{type(err).__name__}: {err}"}
+
+
 def run_all(cfgs: dict, scenarios: list[str], seeds: list[int], frames: int | None = None, jobs: int = 1, log=None):
     """{config: {scenario: [run_one per seed]}}. With jobs > 1 the runs go to that many processes at once; each
-    run is deterministic, so only the timings differ from running them one after another (they share cores)."""
+    run is deterministic, so only the timings differ from running them one after another (they share cores). A
+    run that raised is {"seed", "error"}."""
     plan = [(name, scenario, seed) for name in cfgs for scenario in scenarios for seed in seeds]
+
+    def said(name, scenario, seed, result) -> str:
+        return f"{name}: {scenario} seed {seed} " + (f"FAILED: {result['error']}" if "error" in result else "done")
+
     if jobs <= 1:
         done = []
         for name, scenario, seed in plan:
+            done.append(run_guarded(cfgs[name], scenario, seed, frames))
             if log:
-                log(f"{name}: {scenario} seed {seed}")
-            done.append(run_one(cfgs[name], scenario, seed, frames))
+                log(said(name, scenario, seed, done[-1]))
     else:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(run_one, cfgs[name], scenario, seed, frames) for name, scenario, seed in plan]
+            futures = [pool.submit(run_guarded, cfgs[name], scenario, seed, frames) for name, scenario, seed in plan]
             done = []
             for (name, scenario, seed), future in zip(plan, futures, strict=True):
                 done.append(future.result())
                 if log:
-                    log(f"{name}: {scenario} seed {seed} done")
+                    log(said(name, scenario, seed, done[-1]))
     raw: dict = {name: {scenario: [] for scenario in scenarios} for name in cfgs}
     for (name, scenario, _), result in zip(plan, done, strict=True):
         raw[name][scenario].append(result)
@@ -134,9 +147,12 @@ COLUMNS = [
 
 
 def aggregate(runs: list[dict]) -> dict:
-    """Means of the rates, sums of the counts, over the seeds of one scenario and configuration."""
-    out = {}
-    for key in runs[0]:
+    """Means of the rates, sums of the counts, over the seeds of one scenario and configuration (runs that failed
+    are counted in `failed`, and left out)."""
+    failed = sum("error" in r for r in runs)
+    runs = [r for r in runs if "error" not in r]
+    out: dict = {"failed": failed} if failed else {}
+    for key in runs[0] if runs else ():
         if key == "seed":
             continue
         vals = [r[key] for r in runs if r.get(key) is not None]
@@ -150,6 +166,8 @@ def aggregate(runs: list[dict]) -> dict:
 
 def seed_cell(run: dict) -> str:
     """One run in a word: its TT, and its swaps, id changes and wrong recaptures where there are any."""
+    if "error" in run:
+        return "failed"
     text = "n/a" if run.get("tt") is None else f"{run['tt']:.3f}"
     for key, word in (("swaps", "swap"), ("ids", "id change"), ("recaptures_wrong", "wrong recapture")):
         n = run.get(key) or 0
@@ -169,6 +187,10 @@ def markdown(results: dict, seeds: list[int], raw: dict | None = None) -> str:
             cells = [fmt.format(agg[k]) if agg.get(k) is not None else "n/a" for k, _, fmt in COLUMNS]
             lines.append(f"| {scenario} | " + " | ".join(cells) + " |")
         lines.append("")
+        failed = [(sc, r) for sc, runs in (raw or {}).get(config, {}).items() for r in runs if "error" in r]
+        if failed:
+            lines += ["Runs that failed (left out of the table above):", ""]
+            lines += [f"- {sc} seed {r['seed']}: {r['error']}" for sc, r in failed] + [""]
         if raw is not None and len(seeds) > 1:
             lines += [f"TT by seed ({config}), with the run's swaps, id changes and wrong recaptures:", ""]
             lines += ["| scenario | " + " | ".join(f"seed {s}" for s in seeds) + " |", "|---" * (len(seeds) + 1) + "|"]
