@@ -48,6 +48,13 @@ N_CUES = 6
 VIEWS = ("standing", "away", "toward", "across")  # how a person walks, seen from the sensor
 VIEW_CUES = (0, 1, 3, 5)  # cues that change between front and back: top, box height, depth, torso intensity
 _ACROSS_DROP = np.array([N_SHAPE + c for c in VIEW_CUES])
+
+
+def without_view_cues(X: np.ndarray) -> np.ndarray:
+    """Feature rows less the cues that change between front and back (the second model's features)."""
+    return np.delete(X, _ACROSS_DROP, axis=1)
+
+
 _BAND_MIDS = np.array([2.5, 7.5, 15, 27.5, 42.5, 62.5, 87.5, 150.0])  # a typical intensity of each band
 
 
@@ -103,7 +110,7 @@ class ReidModel:
         if views is not None and self.across is not None:
             unseen = ~np.isin(views, list(self.views))
             if unseen.any():
-                out[unseen] = np.maximum(out[unseen], self.across.decision(np.delete(X[unseen], _ACROSS_DROP, axis=1)))
+                out[unseen] = np.maximum(out[unseen], self.across.decision(without_view_cues(X[unseen])))
         return out
 
 
@@ -222,8 +229,7 @@ class Reidentifier:
             kinds, counts = np.unique(views, return_counts=True)
             enough = counts >= self.cfg.view_min_samples
             model.views = frozenset(int(k) for k in kinds[enough])
-            drop = lambda X: np.delete(X, _ACROSS_DROP, axis=1)  # noqa: E731
-            model.across = fit_model(drop(pos), drop(neg), weights, C, cue_weight)
+            model.across = fit_model(without_view_cues(pos), without_view_cues(neg), weights, C, cue_weight)
         self.train_ms.append((time.perf_counter() - t0) * 1e3)
         return model
 
