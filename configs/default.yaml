@@ -55,9 +55,9 @@ odometry:
   voxel_size_m: 0.5  # kiss_icp: voxel size of its map
   max_points_per_voxel: 20  # kiss_icp: points its map keeps in a voxel (fewer: a registration costs less; configs/outdoor.yaml keeps 5)
   min_range_m: 0.8  # kiss_icp: closer points are not registered (the robot)
-  max_range_m: 60.0  # kiss_icp: farther points are not registered
+  max_range_m: 30.0  # kiss_icp: farther points are not registered (keep it within roi.max_range_m: beyond it the detector tells no ground, and a VLP-16's -1° ring meets open ground about 50 m out; 60 m: 2-3 m drift over campus-follow's 3 minutes instead of 1.2-1.3 m)
   deskew: true  # kiss_icp: undo the motion within a sweep, to its first point (the frame's stamp), with the mean motion of the last three frames (needs per-point times)
-  ground: keep  # kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open uneven ground, they pull the estimate sideways)
+  ground: drop  # kiss_icp: register the points the detector calls ground (keep) or not (drop): a spinning LiDAR's rings on the ground move with it, so they hold the estimate back (outdoors, where they are most of a scan, KISS-ICP saw half the distance driven)
   drop_people: false  # kiss_icp: leave the points of the people the detector found out of the registration (they move, and a person close by is a large share of a scan; off: on the simulated suite it did not help)
   level: true  # kiss_icp: level each part of a sweep by the ground under it before registering (a legged robot's roll and pitch change by degrees within a sweep, which registration cannot follow)
   min_points: 300  # kiss_icp: a frame with fewer points is a failed frame

@@ -150,16 +150,23 @@ class OdometryConfig(Strict):
         "keeps 5)",
     )
     min_range_m: float = Field(0.8, ge=0, description="kiss_icp: closer points are not registered (the robot)")
-    max_range_m: float = Field(60.0, gt=0, description="kiss_icp: farther points are not registered")
+    max_range_m: float = Field(
+        30.0,
+        gt=0,
+        description="kiss_icp: farther points are not registered (keep it within roi.max_range_m: beyond it the "
+        "detector tells no ground, and a VLP-16's -1° ring meets open ground about 50 m out; 60 m: 2-3 m drift "
+        "over campus-follow's 3 minutes instead of 1.2-1.3 m)",
+    )
     deskew: bool = Field(
         True,
         description="kiss_icp: undo the motion within a sweep, to its first point (the frame's stamp), with the mean "
         "motion of the last three frames (needs per-point times)",
     )
     ground: Literal["keep", "drop"] = Field(
-        "keep",
-        description="kiss_icp: register the points the detector calls ground (keep) or not (drop: outdoors, on open "
-        "uneven ground, they pull the estimate sideways)",
+        "drop",
+        description="kiss_icp: register the points the detector calls ground (keep) or not (drop): a spinning "
+        "LiDAR's rings on the ground move with it, so they hold the estimate back (outdoors, where they are most "
+        "of a scan, KISS-ICP saw half the distance driven)",
     )
     drop_people: bool = Field(
         False,

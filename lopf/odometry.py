@@ -9,8 +9,10 @@ in the world however the robot moves.
 - `poses`: a poses file (`odometry.poses_file`): TUM lines `stamp_s x y z qx qy qz qw`, matched to frames by the
   nearest stamp, or KITTI lines of 12 numbers (a 3 × 4 matrix), one per frame in order.
 
-With `odometry.ground: drop`, KISS-ICP registers only the points the detector does not call ground: on open,
-uneven ground outdoors the ground pulls its estimate sideways (`scripts/odometry_error.py`).
+With `odometry.ground: drop` (the default), KISS-ICP registers only the points the detector does not call ground,
+and only within `odometry.max_range_m` (30 m): a spinning LiDAR's rings on the ground move with it and hold the
+estimate back (outdoors, where they are most of a scan, KISS-ICP saw half the distance driven), and past the
+detector's region of interest (32 m) nothing is told ground (`scripts/odometry_error.py`, README).
 
 With `odometry.level` (on by default) each sweep is levelled by its ground before it is registered, part by part
 in time: a legged robot rolls and pitches by degrees within one sweep, which bends it, and KISS-ICP, undoing a

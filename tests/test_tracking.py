@@ -9,7 +9,7 @@ from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 from test_cli import read_csv
 
 from conftest import ROOT, run_lopf
-from lopf.config import load_config
+from lopf.config import LopfConfig, load_config
 from lopf.detection.detector import Detector
 from lopf.errors import ConfigError
 from lopf.eval.tracking import TrackingMetrics
@@ -1151,7 +1151,9 @@ def test_odometry_gives_the_pose_at_the_sweeps_first_point_while_turning():
     one sweep's motion on, with the motion of the frame before; lopf deskews it to its first point instead, with
     the mean motion of the last three frames (a single frame's is noisy), so the pose it gives is the sensor's at
     the stamp: in `room-single` seed 4 the robot turns by up to 8.6° a sweep in its first 4 s, and the heading
-    stays within 3.5° of the simulator's (KISS-ICP's deskewing: 8.9° off, 4.3° in the median)."""
+    stays within 3.5° of the simulator's (KISS-ICP's deskewing: 8.9° off, 4.3° in the median). The floor is not
+    registered (odometry.ground: drop), so the sensor's tilt is held by the walls alone: 1.6° off in the median
+    (0.5° with the floor), which moves a point 0.3 m above the ground plane by under 1 cm on it."""
     frames, grounds, truth = scenario_frames("room-single", 4, 40)
     turns = [np.degrees(_angle(a[:3, :3].T @ b[:3, :3])) for a, b in zip(truth[:-1], truth[1:], strict=True)]
     assert max(turns) > 6.0, "the robot did not turn: nothing was tested"
@@ -1160,38 +1162,53 @@ def test_odometry_gives_the_pose_at_the_sweeps_first_point_while_turning():
         odo.pose(Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index), g)
         for f, g in zip(frames, grounds, strict=True)
     ]
-    heading = np.degrees([_angle(e[:3, :3].T @ t[:3, :3]) for e, t in zip(est, truth, strict=True)])
+    yaw = [np.arctan2(e[1, 0], e[0, 0]) - np.arctan2(t[1, 0], t[0, 0]) for e, t in zip(est, truth, strict=True)]
+    heading = np.degrees(np.abs(np.angle(np.exp(1j * np.array(yaw)))))
+    tilt = np.degrees([np.arccos(np.clip(e[:3, 2] @ t[:3, 2], -1, 1)) for e, t in zip(est, truth, strict=True)])
     xy = [np.linalg.norm(e[:2, 3] - t[:2, 3]) for e, t in zip(est, truth, strict=True)]
     assert odo.failures == 0
     assert heading.max() < 3.5 and np.median(heading) < 1.5, heading.round(2)
+    assert tilt.max() < 4.0 and np.median(tilt) < 2.0, tilt.round(2)
     assert max(xy) < 0.08, np.round(xy, 3)
 
 
-def test_odometry_can_leave_the_ground_out():
-    """On open, uneven ground outdoors KISS-ICP's estimate runs sideways on the ground points; registering only
-    what the detector does not call ground (odometry.ground: drop) stays nearer the simulator's poses, and the
-    odometry process registers the same points as the frame loop."""
-    frames, grounds, truth = scenario_frames("campus-follow", 41, 40)
+def test_odometry_leaves_the_ground_and_what_lies_past_it_out():
+    """A spinning LiDAR's rings on the ground move with it, and registered they hold KISS-ICP's estimate back: on
+    open ground outdoors (`campus-follow` seed 41, 80 frames, 12 m driven) registering them left it about 3 m behind
+    the simulator's poses. By default (odometry.ground: drop) only what the detector does not call ground is
+    registered, and only within 30 m (odometry.max_range_m): the detector tells the ground within its region of
+    interest (32 m) only, and past it a VLP-16's -1° ring meets the open ground about 50 m out. The odometry
+    process registers the same points as the frame loop."""
+    frames, grounds, truth = scenario_frames("campus-follow", 41, 80)
+    assert np.linalg.norm(truth[-1][:2, 3]) > 10.0, "the robot hardly drove: nothing was tested"
     errors, poses = {}, {}
-    for ground, background in (("keep", False), ("drop", False), ("drop", True)):
-        odo = Odometry(
-            load_config(None, {"odometry": {"mode": "kiss_icp", "ground": ground, "background": background}}).odometry
-        )
+    variants = {
+        "default": {},
+        "background": {"background": True},
+        "ground kept, to 60 m": {"ground": "keep", "max_range_m": 60.0},
+        "to 60 m": {"max_range_m": 60.0},
+    }
+    for name, odometry in variants.items():
+        odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp", **odometry}}).odometry)
         try:
             est = []
             for f, g in zip(frames, grounds, strict=True):
                 f = Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index)  # no pose of its own
                 est.append(odo.pose(f, g))
-                if background:
+                if odometry.get("background"):
                     odo._reg.wait()
                     est[-1] = odo._reg.registered[-1][1]  # the registered pose, not the prediction
+            assert odo.failures == 0, name
         finally:
             odo.close()
-        poses[ground, background] = np.array(est)
+        poses[name] = np.array(est)
         err = [np.sum((e[:2, 3] - t[:2, 3]) ** 2) for e, t in zip(est, truth, strict=True)]
-        errors[ground, background] = float(np.sqrt(np.mean(err)))
-    assert errors["drop", False] < 0.5 * errors["keep", False]
-    np.testing.assert_allclose(poses["drop", True], poses["drop", False], atol=1e-6)
+        errors[name] = float(np.sqrt(np.mean(err)))
+    cfg = LopfConfig()
+    assert cfg.odometry.ground == "drop" and cfg.odometry.max_range_m <= cfg.roi.max_range_m
+    assert errors["default"] < 0.2, errors
+    assert errors["ground kept, to 60 m"] > 1.0 and errors["to 60 m"] > 2 * errors["default"], errors
+    np.testing.assert_allclose(poses["background"], poses["default"], atol=1e-6)
 
 
 def test_odometry_map_keeps_its_points_per_voxel():
@@ -1283,33 +1300,40 @@ def test_a_sweep_bent_by_a_trot_is_levelled_part_by_part_by_its_ground():
 def test_odometry_follows_a_trotting_robot_levelled_by_the_ground():
     """A sweep is deskewed by a constant motion; a trot's roll and pitch change too fast for that, and registering
     the bent sweeps as they are goes astray (with KISS-ICP's deskewing, by the last frame's motion: failed frames,
-    restarts, metres off in `vibration`; deskewed by the mean of three, 0.23 m RMS over these 4 s). Levelled by
-    their ground first (odometry.level), they register within 0.2 m of the simulator's poses (0.15 m), in the
-    frame loop and in the odometry process alike."""
+    restarts, metres off in `vibration`; deskewed by the mean of three, 0.23 m RMS over these 4 s, registering the
+    ground and all to 60 m). Levelled by their ground first (odometry.level), they register within 0.2 m of the
+    simulator's poses (0.15 m so; 0.11 m with the defaults, the ground left out and 30 m at most), in the frame
+    loop and in the odometry process alike."""
     frames, grounds, truth = scenario_frames("vibration", 4001, 40)
     errors, failures, poses = {}, {}, {}
-    for level, background in ((False, False), (True, False), (True, True)):
-        over = {"odometry": {"mode": "kiss_icp", "level": level, "background": background}}
-        odo = Odometry(load_config(None, over).odometry)
+    variants = {
+        "ground, bent": {"level": False, "ground": "keep", "max_range_m": 60.0},
+        "ground, levelled": {"ground": "keep", "max_range_m": 60.0},
+        "levelled": {},
+        "levelled, background": {"background": True},
+    }
+    for name, odometry in variants.items():
+        odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp", **odometry}}).odometry)
         try:
             est = []
             for f, g in zip(frames, grounds, strict=True):
                 est.append(odo.pose(Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index), g))
-                if background:
+                if odometry.get("background"):
                     odo._reg.wait()
                     est[-1] = odo._reg.registered[-1][1]  # the registered pose, not the prediction
-            failures[level, background] = odo.failures
+            failures[name] = odo.failures
         finally:
             odo.close()
-        poses[level, background] = np.array(est)
+        poses[name] = np.array(est)
         err = [np.sum((e[:2, 3] - t[:2, 3]) ** 2) for e, t in zip(est, truth, strict=True)]
-        errors[level, background] = float(np.sqrt(np.mean(err)))
-    assert failures[True, False] == 0, failures
-    assert errors[True, False] < 0.2 and errors[True, False] < 0.8 * errors[False, False], errors
-    np.testing.assert_allclose(poses[True, True], poses[True, False], atol=1e-6)
+        errors[name] = float(np.sqrt(np.mean(err)))
+    assert failures["levelled"] == failures["ground, levelled"] == 0, failures
+    assert errors["ground, levelled"] < 0.2 and errors["ground, levelled"] < 0.8 * errors["ground, bent"], errors
+    assert errors["levelled"] < 0.2, errors
+    np.testing.assert_allclose(poses["levelled, background"], poses["levelled"], atol=1e-6)
     # the levelled world's up is the ground's normal, and the sensor's tilt in it follows the trot
-    first = np.linalg.inv(poses[True, False][0])
-    tilt = [_angle((first @ e)[:3, :3].T @ t[:3, :3]) for e, t in zip(poses[True, False], truth, strict=True)]
+    first = np.linalg.inv(poses["levelled"][0])
+    tilt = [_angle((first @ e)[:3, :3].T @ t[:3, :3]) for e, t in zip(poses["levelled"], truth, strict=True)]
     assert np.degrees(np.median(tilt)) < 1.5, np.degrees(tilt).round(2)
 
 
