@@ -78,7 +78,7 @@ tracking:
   gate_chi2: 9.21  # association gate on the squared Mahalanobis distance (99%)
   weak_gate_chi2: 5.99  # ... for weak clusters (95%)
   max_gate_m: 1.5  # and never farther than this
-  cost: mahalanobis  # association cost: the squared Mahalanobis distance, or the negative log-likelihood (that plus ln |S| / |R|: an uncertain track, coasting, pays for its spread and no longer takes from a confident one a detection both could explain)
+  cost: mahalanobis  # association cost: the squared Mahalanobis distance, or the negative log-likelihood (that plus ln |S| / |R|, at most half the gate: an uncertain track, coasting, pays for its spread and no longer takes from a confident one a detection both could explain, yet can still take its own person back)
   cascade: confirmed  # association in stages: none (one assignment over all tracks), confirmed (confirmed tracks first, then lost and tentative ones take what is left), tracked (confirmed and lost tracks first, then tentative ones): a track born a few frames ago, with its wide gate, no longer takes from an established one a person that steps out of the established track's gate
   own_chi2: 2.0  # a detection this close (squared Mahalanobis) to one confirmed track and no other is that track's alone: another track does not take it, however the rest is assigned (0: off)
   weak_score: 0.1  # clusters above this person probability may keep a confirmed track alive (1: never)

@@ -228,8 +228,8 @@ class TrackingConfig(Strict):
     cost: Literal["mahalanobis", "likelihood"] = Field(
         "mahalanobis",
         description="association cost: the squared Mahalanobis distance, or the negative log-likelihood (that plus "
-        "ln |S| / |R|: an uncertain track, coasting, pays for its spread and no longer takes from a confident one a "
-        "detection both could explain)",
+        "ln |S| / |R|, at most half the gate: an uncertain track, coasting, pays for its spread and no longer takes "
+        "from a confident one a detection both could explain, yet can still take its own person back)",
     )
     cascade: Literal["none", "confirmed", "tracked"] = Field(
         "confirmed",

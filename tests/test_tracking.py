@@ -175,6 +175,31 @@ def test_a_walker_who_stops_dead_keeps_the_track_a_coasting_one_would_take():
     assert tracks[1].state == TrackState.CONFIRMED and abs(tracks[1].position_m[0] - 1.5) < 0.05
 
 
+def test_a_person_hidden_for_seconds_gets_their_own_track_back_whatever_the_cost():
+    """Someone walks behind a pillar for 2.5 s and comes out 0.4 m off where their track, coasting, predicts. With
+    the negative log-likelihood (tracking.cost: likelihood) the track's spread is charged at most a miss (half the
+    gate), so the wide track still takes its person back; charged in full, the spread alone (over a second of
+    coasting) cost more than a miss and each return became a new track."""
+
+    def run(cost: str) -> list:
+        tr = Tracker(tracking_cfg(cost=cost))
+        for k in range(65):
+            x = 0.1 * k
+            hidden = 20 <= k < 45
+            people = [] if hidden else [obs(x, 0.4 if k >= 45 else 0.0)]
+            out = tr.step(int(k * 1e8), people, [])
+            if k == 44:
+                assert [t.state for t in out] == [TrackState.LOST]
+                spread = tr.bank.gating()[1][0]
+                assert np.log(np.linalg.det(spread) / 0.1**4) > 9.21  # more than the whole gate
+        return out
+
+    for cost in ("likelihood", "mahalanobis"):
+        out = run(cost)
+        assert [t.track_id for t in out] == [1] and out[0].state == TrackState.CONFIRMED, (cost, out)
+        assert abs(out[0].position_m[0] - 6.4) < 0.15 and abs(out[0].position_m[1] - 0.4) < 0.1
+
+
 def test_a_track_born_a_moment_ago_does_not_take_an_established_ones_person():
     """tracking.cascade: a clutter hit beside a walker starts a tentative track, whose gate is wide; then the
     walker, half hidden, shows a piece 0.45 m aside, past their own track's gate. Assigned together, the new track

@@ -190,9 +190,12 @@ class Tracker:
             allowed &= ~(near.sum(axis=0) == 1)[None, :] | near
         app_cost = self.bank.appearance_cost(app) if app is not None else None
         total = cost if app_cost is None else cost + self.cfg.appearance_weight * app_cost
-        if self.cfg.cost == "likelihood":  # the Gaussian's normaliser, against the measurement's own
+        if self.cfg.cost == "likelihood":
+            # the Gaussian's normaliser, against the measurement's own, costing at most a miss: else a track that
+            # coasts for a second could never pay less than a miss again, and its person came back as a new track
             r2 = self.cfg.measurement_noise_m**2
-            total = total + np.log(np.maximum(np.linalg.det(S), 1e-12) / r2**2)[:, None]
+            spread = np.log(np.maximum(np.linalg.det(S), 1e-12) / r2**2)
+            total = total + np.minimum(spread, chi2 / 2)[:, None]
         pairs = assign(total, allowed, chi2 / 2)  # a pair beats two misses only within the gate
         if not pairs:
             return {}
