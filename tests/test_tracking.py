@@ -1130,6 +1130,29 @@ def scenario_frames(name: str, seed: int, n: int):
     return frames, grounds, [np.linalg.inv(frames[0].T_world_sensor) @ f.T_world_sensor for f in frames]
 
 
+def odometry_runs(frames, grounds, truth, variants: dict) -> tuple[dict, dict, dict]:
+    """KISS-ICP over the frames (without their own poses) with each variant's odometry settings: the xy RMS error
+    against the true poses, the failed frames and the poses, by variant. With `background` the registered pose of
+    each frame is taken, not the prediction."""
+    errors, failures, poses = {}, {}, {}
+    for name, odometry in variants.items():
+        odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp", **odometry}}).odometry)
+        try:
+            est = []
+            for f, g in zip(frames, grounds, strict=True):
+                est.append(odo.pose(Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index), g))
+                if odometry.get("background"):
+                    odo._reg.wait()
+                    est[-1] = odo._reg.registered[-1][1]  # the registered pose, not the prediction
+            failures[name] = odo.failures
+        finally:
+            odo.close()
+        poses[name] = np.array(est)
+        err = [np.sum((e[:2, 3] - t[:2, 3]) ** 2) for e, t in zip(est, truth, strict=True)]
+        errors[name] = float(np.sqrt(np.mean(err)))
+    return errors, failures, poses
+
+
 def test_odometry_error_script_reports_position_and_heading():
     """scripts/odometry_error.py: KISS-ICP's error against the simulator's poses at the stamps, in position and
     heading, for each set of points registered. `room-single` seed 4 turns at up to 1.5 rad/s in its first 2 s:
@@ -1206,29 +1229,14 @@ def test_odometry_leaves_the_ground_and_what_lies_past_it_out():
     process registers the same points as the frame loop."""
     frames, grounds, truth = scenario_frames("campus-follow", 41, 80)
     assert np.linalg.norm(truth[-1][:2, 3]) > 10.0, "the robot hardly drove: nothing was tested"
-    errors, poses = {}, {}
     variants = {
         "default": {},
         "background": {"background": True},
         "ground kept, to 60 m": {"ground": "keep", "max_range_m": 60.0},
         "to 60 m": {"max_range_m": 60.0},
     }
-    for name, odometry in variants.items():
-        odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp", **odometry}}).odometry)
-        try:
-            est = []
-            for f, g in zip(frames, grounds, strict=True):
-                f = Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index)  # no pose of its own
-                est.append(odo.pose(f, g))
-                if odometry.get("background"):
-                    odo._reg.wait()
-                    est[-1] = odo._reg.registered[-1][1]  # the registered pose, not the prediction
-            assert odo.failures == 0, name
-        finally:
-            odo.close()
-        poses[name] = np.array(est)
-        err = [np.sum((e[:2, 3] - t[:2, 3]) ** 2) for e, t in zip(est, truth, strict=True)]
-        errors[name] = float(np.sqrt(np.mean(err)))
+    errors, failures, poses = odometry_runs(frames, grounds, truth, variants)
+    assert not any(failures.values()), failures
     cfg = LopfConfig()
     assert cfg.odometry.ground == "drop" and cfg.odometry.max_range_m <= cfg.roi.max_range_m
     assert errors["default"] < 0.2, errors
@@ -1330,28 +1338,13 @@ def test_odometry_follows_a_trotting_robot_levelled_by_the_ground():
     simulator's poses (0.15 m so; 0.11 m with the defaults, the ground left out and 30 m at most), in the frame
     loop and in the odometry process alike."""
     frames, grounds, truth = scenario_frames("vibration", 4001, 40)
-    errors, failures, poses = {}, {}, {}
     variants = {
         "ground, bent": {"level": False, "ground": "keep", "max_range_m": 60.0},
         "ground, levelled": {"ground": "keep", "max_range_m": 60.0},
         "levelled": {},
         "levelled, background": {"background": True},
     }
-    for name, odometry in variants.items():
-        odo = Odometry(load_config(None, {"odometry": {"mode": "kiss_icp", **odometry}}).odometry)
-        try:
-            est = []
-            for f, g in zip(frames, grounds, strict=True):
-                est.append(odo.pose(Frame(points=f.points, stamp_ns=f.stamp_ns, index=f.index), g))
-                if odometry.get("background"):
-                    odo._reg.wait()
-                    est[-1] = odo._reg.registered[-1][1]  # the registered pose, not the prediction
-            failures[name] = odo.failures
-        finally:
-            odo.close()
-        poses[name] = np.array(est)
-        err = [np.sum((e[:2, 3] - t[:2, 3]) ** 2) for e, t in zip(est, truth, strict=True)]
-        errors[name] = float(np.sqrt(np.mean(err)))
+    errors, failures, poses = odometry_runs(frames, grounds, truth, variants)
     assert failures["levelled"] == failures["ground, levelled"] == 0, failures
     assert errors["ground, levelled"] < 0.2 and errors["ground, levelled"] < 0.8 * errors["ground, bent"], errors
     assert errors["levelled"] < 0.2, errors

@@ -48,14 +48,12 @@ N_CUES = 6
 VIEWS = ("standing", "away", "toward", "across")  # how a person walks, seen from the sensor
 VIEW_CUES = (0, 1, 3, 5)  # cues that change between front and back: top, box height, depth, torso intensity
 _ACROSS_DROP = np.array([N_SHAPE + c for c in VIEW_CUES])
+_BAND_MIDS = np.array([2.5, 7.5, 15, 27.5, 42.5, 62.5, 87.5, 150.0])  # a typical intensity of each band
 
 
 def without_view_cues(X: np.ndarray) -> np.ndarray:
     """Feature rows less the cues that change between front and back (the second model's features)."""
     return np.delete(X, _ACROSS_DROP, axis=1)
-
-
-_BAND_MIDS = np.array([2.5, 7.5, 15, 27.5, 42.5, 62.5, 87.5, 150.0])  # a typical intensity of each band
 
 
 def cue_vector(d: Detection) -> np.ndarray:
