@@ -81,6 +81,7 @@ tracking:
   cost: mahalanobis  # association cost: the squared Mahalanobis distance, or the negative log-likelihood (that plus ln |S| / |R|, at most half the gate: an uncertain track, coasting, pays for its spread and no longer takes from a confident one a detection both could explain, yet can still take its own person back)
   cascade: confirmed  # association in stages: none (one assignment over all tracks), confirmed (confirmed tracks first, then lost and tentative ones take what is left), tracked (confirmed and lost tracks first, then tentative ones): a track born a few frames ago, with its wide gate, no longer takes from an established one a person that steps out of the established track's gate
   own_chi2: 2.0  # a detection this close (squared Mahalanobis) to one confirmed track and no other is that track's alone: another track does not take it, however the rest is assigned (0: off)
+  hidden_cost: 6.0  # a track whose prediction lies behind a confirmed track's (seen from the sensor) pays this much more to take the one cluster in the gate of the track in front: the one in front is the one seen (0: off)
   weak_score: 0.1  # clusters above this person probability may keep a confirmed track alive (1: never)
   fragment_ratio: 0.0  # a detection within fragment_m of one a confirmed track took, with fewer than this share of its points, is a piece of that person: it starts no track (0: off, the default: a person half hidden behind another looks the same)
   fragment_m: 0.5  # ... (the distance between the two centroids)

@@ -244,6 +244,12 @@ class TrackingConfig(Strict):
         description="a detection this close (squared Mahalanobis) to one confirmed track and no other is that "
         "track's alone: another track does not take it, however the rest is assigned (0: off)",
     )
+    hidden_cost: float = Field(
+        6.0,
+        ge=0,
+        description="a track whose prediction lies behind a confirmed track's (seen from the sensor) pays this much "
+        "more to take the one cluster in the gate of the track in front: the one in front is the one seen (0: off)",
+    )
     weak_score: float = Field(
         0.1,
         gt=0,

@@ -91,7 +91,7 @@ class Follower:
         # tracks in the world frame
         t = time.perf_counter()
         people, weak = self._observations(found.clusters)
-        result.tracks = self.tracker.step(frame.stamp_ns, people, weak)
+        result.tracks = self.tracker.step(frame.stamp_ns, people, weak, self.T_world_sensor[:2, 3])
         ms["tracking"] = (time.perf_counter() - t) * 1e3
         # the target
         t = time.perf_counter()

@@ -200,6 +200,34 @@ def test_a_person_hidden_for_seconds_gets_their_own_track_back_whatever_the_cost
         assert abs(out[0].position_m[0] - 6.4) < 0.15 and abs(out[0].position_m[1] - 0.4) < 0.1
 
 
+def test_a_detection_between_a_person_and_someone_hidden_behind_them_goes_to_the_one_in_view():
+    """Someone walks behind another person (seen from the sensor) and is hidden for three frames; their track
+    coasts, and its spread grows. Then the one in view shows 0.2 m off their own track's prediction, 0.29 m off the
+    coasting one's: by the squared Mahalanobis distance alone the coasting track is nearer (2.1 against 2.3) and takes
+    it. Behind the one in view, that track is unlikely to be seen (tracking.hidden_cost), so the detection stays with
+    the person in front and each track keeps its own person."""
+
+    def run(hidden_cost: float) -> tuple[int, list]:
+        tr = Tracker(tracking_cfg(hidden_cost=hidden_cost))
+        took = None
+        for k in range(30):
+            front = np.array([2.6 - 0.06 * k, 1.0 - 0.06 * k])
+            behind = np.array([3.1 - 0.07 * k, -1.9 + 0.07 * k])  # crosses behind the one in front
+            people = [obs(*(front + (0.0, -0.2 if k == 21 else 0.0)))]
+            if not 18 <= k <= 21:
+                people.append(obs(*behind))
+            out = tr.step(int(k * 1e8), people, [], np.zeros(2))
+            if k == 21:
+                took = [t.track_id for t in tr.tracks if t.detection is not None]
+        ends = [(t.track_id, np.linalg.norm(t.position_m[:2] - front) < 0.2) for t in out]
+        return took, ends
+
+    took, ends = run(tracking_cfg().hidden_cost)
+    assert took == [1] and ends == [(1, True), (2, False)]
+    took, ends = run(0.0)  # the spread alone decides
+    assert took == [2]
+
+
 def test_a_track_born_a_moment_ago_does_not_take_an_established_ones_person():
     """tracking.cascade: a clutter hit beside a walker starts a tentative track, whose gate is wide; then the
     walker, half hidden, shows a piece 0.45 m aside, past their own track's gate. Assigned together, the new track
@@ -348,6 +376,20 @@ def test_crossing_keeps_the_target():
     m = run_sim("crossing", 11, follower()).summary()
     assert m["tt"] >= 0.95 and m["ids"] == 0 and m["swaps"] == 0
     assert m["MOTA"] > 0.6 and m["IDF1"] > 0.6 and m["target_error_rms_m"] < 0.2
+
+
+def test_a_passer_by_hidden_behind_the_target_does_not_take_them_in_a_crowd():
+    """`crowd` seed 8000 (KISS-ICP): at frame 226 a passer-by walks behind the target, 1 m from the robot, hidden
+    for two frames; their coasting track explained the one cluster in view, the target's, at a smaller squared
+    Mahalanobis distance than the target's own track, took it, and the target went with the passer-by. Behind the
+    target, that track pays tracking.hidden_cost for it. And in `cluttered-4` seed 8000 (frame 33) the person in
+    front, the network's weak cluster, stands before the target, who shows beside them: the cluster in view there is
+    the target's, and it stays with the target's track."""
+    odometry = {"odometry": {"mode": "kiss_icp"}}
+    assert run_sim("crowd", 8000, follower(**odometry), 235).summary()["swaps"] == 0
+    assert run_sim("crowd", 8000, follower(tracking={"hidden_cost": 0.0}, **odometry), 235).summary()["swaps"] == 1
+    m = run_sim("cluttered-4", 8000, follower(**odometry), 60).summary()
+    assert m["swaps"] == 0 and m["tt"] > 0.95
 
 
 def test_a_persons_position_is_the_bodys_centre_behind_the_near_side_the_sensor_sees():

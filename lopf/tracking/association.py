@@ -21,6 +21,17 @@ def mahalanobis2(z: np.ndarray, zp: np.ndarray, S: np.ndarray) -> np.ndarray:
     return np.einsum("tdi,tij,tdj->td", d, Si, d)
 
 
+def hidden_by(sensor_xy: np.ndarray, xy: np.ndarray, ahead_m: float, width_m: float) -> np.ndarray:
+    """(N, N) booleans: [i, k] when position k (of `xy`, (N, 2)) stands between the sensor and position i, at least
+    `ahead_m` nearer along the line of sight to i and less than `width_m` across it."""
+    rel = np.asarray(xy, dtype=float) - np.asarray(sensor_xy, dtype=float)
+    dist = np.linalg.norm(rel, axis=1)
+    sight = rel / np.maximum(dist, 1e-9)[:, None]  # unit lines of sight (N, 2)
+    along = sight @ rel.T  # [i, k]: k's position along the line of sight to i
+    across = np.abs(sight[:, 0:1] * rel[None, :, 1] - sight[:, 1:2] * rel[None, :, 0])
+    return (along > 0.0) & (along < dist[:, None] - ahead_m) & (across < width_m) & (dist[:, None] > 1e-6)
+
+
 def assign(cost: np.ndarray, allowed: np.ndarray, miss: float | None = None) -> list[tuple[int, int]]:
     """Pairs (row, column) of the cheapest assignment using only allowed entries; rows and columns may stay
     unassigned. With `miss`, leaving a row or a column unassigned costs that much, so a pair is made only where

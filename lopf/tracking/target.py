@@ -50,6 +50,7 @@ import copy
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
+from lopf.tracking.association import hidden_by
 from lopf.tracking.reid import Reidentifier, view_of
 from lopf.tracking.tracker import TrackRecord
 from lopf.types import TargetState, TargetStatus, Track, TrackState
@@ -63,14 +64,7 @@ RESTART_BEFORE_S = 0.5  # a track born this long before the target was lost, or 
 def _hides(sensor_xy: np.ndarray, xy: np.ndarray, target_xy: np.ndarray) -> bool:
     """Whether someone at `xy` stands between the sensor and the target at `target_xy` (world frame): nearer to
     the sensor along the line of sight, and close to it."""
-    sight = target_xy - sensor_xy
-    dist = float(np.linalg.norm(sight))
-    if dist < 1e-6:
-        return False
-    rel = xy - sensor_xy
-    along = float(rel @ sight) / dist
-    across = abs(float(rel[0] * sight[1] - rel[1] * sight[0])) / dist
-    return 0.0 < along < dist - HIDE_AHEAD_M and across < HIDE_WIDTH_M
+    return bool(hidden_by(sensor_xy, np.array([target_xy, xy]), HIDE_AHEAD_M, HIDE_WIDTH_M)[0, 1])
 
 
 class Smoother:

@@ -12,7 +12,9 @@ points, is a piece of that person (an arm split off the body) and starts no trac
 (`fragment_ratio` 0), since a person half hidden behind another looks the same. An unmatched person detection
 within `twin_m` of a confirmed track's prediction starts no track either: closer than two bodies can stand, it is
 that person, split in two clusters or stepping past a gate the filter drew too tight; a track that took nothing
-takes it.
+takes it. A track whose prediction lies behind a confirmed track's, seen from the sensor, pays `hidden_cost` more
+for the one cluster in the gate of the track in front: a person behind another is seldom seen, and their coasting
+track, its gate grown wide, would otherwise take the detection of the person in view.
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lopf.tracking.association import assign, mahalanobis2
+from lopf.tracking.association import assign, hidden_by, mahalanobis2
 from lopf.types import Detection, Track, TrackState
 
 
@@ -57,6 +59,9 @@ def appearance_vector(d: Detection) -> np.ndarray | None:
     return np.concatenate([d.intensity_hist, d.features[2 : 2 + 98]])
 
 
+HIDDEN_AHEAD_M = 0.15  # a track whose prediction lies behind a confirmed track's, at least this much farther ...
+HIDDEN_WIDTH_M = 0.4  # ... and less than this across the line of sight, is hidden by it (hidden_cost)
+
 # the tracks assigned in the first stage, by `cascade` (the tracker keeps no removed track between frames)
 FIRST_STAGE = {
     "none": {TrackState.TENTATIVE, TrackState.CONFIRMED, TrackState.LOST},
@@ -82,14 +87,21 @@ class Tracker:
         self.tracks: list[TrackRecord] = []
         self.next_id = 1
         self.last_ns: int | None = None
+        self.sensor_xy: np.ndarray | None = None  # this frame's sensor position (world frame), when known
+        self._weak_xy = np.zeros((0, 2))  # this frame's weak clusters (world frame)
         self.dropped_births = 0  # detections not given a track because max_tracks was reached
 
     def reset(self) -> None:
         self.__init__(self.cfg)
 
-    def step(self, stamp_ns: int, people: list[Observation], weak: list[Observation]) -> list[Track]:
-        """One frame: predict to its time, associate, update, manage the lifecycle. Returns the live tracks."""
+    def step(
+        self, stamp_ns: int, people: list[Observation], weak: list[Observation], sensor_xy: np.ndarray | None = None
+    ) -> list[Track]:
+        """One frame: predict to its time, associate, update, manage the lifecycle. `sensor_xy`: where the sensor
+        stands (world frame; None: not known, and no track counts as hidden). Returns the live tracks."""
         cfg = self.cfg
+        self.sensor_xy = None if sensor_xy is None else np.asarray(sensor_xy, dtype=float)[:2]
+        self._weak_xy = np.array([o.xy for o in weak]).reshape(-1, 2)
         dt = 0.0 if self.last_ns is None else (stamp_ns - self.last_ns) * 1e-9
         self.last_ns = stamp_ns
         for t in self.tracks:
@@ -196,6 +208,8 @@ class Tracker:
             r2 = self.cfg.measurement_noise_m**2
             spread = np.log(np.maximum(np.linalg.det(S), 1e-12) / r2**2)
             total = total + np.minimum(spread, chi2 / 2)[:, None]
+        if self.cfg.hidden_cost > 0 and self.sensor_xy is not None and len(zp) > 1 and not is_weak:
+            total = total + self.cfg.hidden_cost * self._contested(zp, S, allowed, eligible, chi2)
         pairs = assign(total, allowed, chi2 / 2)  # a pair beats two misses only within the gate
         if not pairs:
             return {}
@@ -204,6 +218,22 @@ class Tracker:
         self.bank.update(rows, z[cols], None if app is None else app[cols], candidates or (z, app))
         self._took(pairs, obs, stamp_ns, is_weak)
         return dict(pairs)
+
+    def _contested(self, zp: np.ndarray, S: np.ndarray, allowed: np.ndarray, eligible: list[bool], chi2: float):
+        """(T, D) booleans: track i's prediction lies behind an eligible confirmed track's, and detection j is the
+        one cluster in that track's gate (weak clusters counted). A person behind another is seldom seen, so the one
+        cluster there is more likely the person in front: in the likelihood's terms the hidden track's chance of
+        being detected is low (0.3 against 0.9: 2 ln(0.7 / 0.3) - 2 ln(0.1 / 0.9) = 6.1 more for a pair). Where the
+        track in front has a cluster of its own besides, the other one is the hidden person showing."""
+        weak_in = np.zeros(len(zp), dtype=bool)
+        if len(self._weak_xy):
+            d2 = mahalanobis2(self._weak_xy, zp, S)
+            near = np.linalg.norm(self._weak_xy[None] - zp[:, None], axis=2) < self.cfg.max_gate_m
+            weak_in = ((d2 < chi2) & near).any(axis=1)
+        front = np.array([t.state == TrackState.CONFIRMED for t in self.tracks]) & np.asarray(eligible)
+        front &= (allowed.sum(axis=1) == 1) & ~weak_in
+        hides = hidden_by(self.sensor_xy, zp, HIDDEN_AHEAD_M, HIDDEN_WIDTH_M) & front[None, :]  # [i, k]: k hides i
+        return (hides.astype(np.int32) @ allowed.astype(np.int32)) > 0
 
     def _took(self, pairs, obs: list[Observation], stamp_ns: int, is_weak: bool = False) -> None:
         """The records of tracks that took observations this frame: pairs (track row, observation index)."""
