@@ -126,6 +126,15 @@ class ClusterConfig(Strict):
         description="clusters of 30 points or more whose horizontal section lies closer than this (RMS) to a line are "
         "walls or panels, not bodies",
     )
+    retry_factor: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description="a cluster too large (over twice max_points) or too wide (for two people side by side) to hold "
+        "people is clustered again with both tolerances times this, and its pieces are filtered as any cluster: a "
+        "person who stands beside a wall joins it at the full tolerance (0, the default: such clusters are dropped; "
+        "0.6 finds that person, but the wall's pieces cost precision indoors)",
+    )
 
 
 class ClassifierConfig(Strict):

@@ -330,6 +330,28 @@ def test_size_filters_drop_walls_and_keep_people():
     assert min(shares) > 0.7 and np.median(shares) > 0.9, shares
 
 
+def test_a_person_beside_a_wall_is_clustered_apart_from_it():
+    """`crowd` seed 9003, frame 188: the target stands 1 m from the sensor beside a wall. At the full tolerance their
+    points join the wall's in one cluster of 11,099 points, dropped whole (over twice clustering.max_points), and the
+    target's track starved in every other frame. With clustering.retry_factor (an option: a wall's pieces cost
+    precision indoors) such a cluster is clustered again at that share of the tolerances, and the target comes out as
+    a cluster of their own."""
+    frame, rec = sim_frame("crowd", seed=9003, i=188)
+    target = next(o["id"] for o in rec["objects"] if o["target"])
+    kept = {}
+    for factor in (0.6, 0.0):
+        cfg = LopfConfig(clustering={"retry_factor": factor})
+        seg = Detector.from_config(cfg, front_end_only=True).segment(frame.points)
+        inst = frame.points["instance"][seg.index]
+        labels = seg.labels[inst == target]
+        kept[factor] = (labels >= 0).mean()
+        if factor:
+            main = np.bincount(labels[labels >= 0]).argmax()
+            assert (labels == main).mean() > 0.99 and (inst[seg.labels == main] == target).all()
+            assert seg.boxes.size[:, :2].max() <= 1.2 + 1e-6
+    assert kept[0.6] > 0.99 and kept[0.0] == 0.0, kept
+
+
 def test_clusters_taller_than_people_are_dropped():
     """Trees, poles and walls that the region of interest cuts at 2.4 m reach higher above the ground than any
     person (clustering.max_top_m, 2.2 m): outdoors such clusters are dropped, and every person seen is kept."""

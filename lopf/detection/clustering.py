@@ -94,6 +94,7 @@ class Clusterer:
         min_top_m=0.6,
         max_top_m=2.2,
         min_thickness_m=0.012,
+        retry_factor=0.0,
         neighbours="auto",
     ):
         self.tol, self.tol_per_m = tolerance_m, tolerance_per_m
@@ -101,6 +102,7 @@ class Clusterer:
         self.min_points, self.max_points = min_points, max_points
         self.min_height, self.max_height, self.max_width = min_height_m, max_height_m, max_width_m
         self.min_top, self.max_top, self.min_thickness = min_top_m, max_top_m, min_thickness_m
+        self.retry_factor = retry_factor
         self.neighbours = neighbours
 
     @classmethod
@@ -111,6 +113,8 @@ class Clusterer:
         """(labels (N,) with -1 for points in no kept cluster, boxes of the kept clusters 0..K-1); `height`: of
         each point above the ground, when known."""
         labels = euclidean_clusters(xyz, nb, self.tol, self.tol_per_m)
+        if self.retry_factor > 0:
+            labels = self._retry(xyz, nb, labels)
         # clusters of a size that could hold people (two side by side: twice the points of one)
         cnt = np.bincount(labels[labels >= 0]) if (labels >= 0).any() else np.zeros(0, dtype=np.int64)
         labels = compact(labels, (cnt >= self.min_points) & (cnt <= 2 * self.max_points))
@@ -147,6 +151,27 @@ class Clusterer:
         out = np.full(len(xyz), -1, dtype=np.int64)
         out[idx] = compact(lab, ok)
         return out, Boxes(boxes.centroid[ok], boxes.size[ok], boxes.yaw[ok])
+
+    def _retry(self, xyz: np.ndarray, nb, labels: np.ndarray) -> np.ndarray:
+        """Labels with the points of clusters too large or too wide to hold people (wider along x or y than two
+        people side by side, which the box's own axes would find too) clustered again at the tighter tolerances
+        (`retry_factor`): a person standing within the tolerance of a wall is one cluster with it, and that
+        cluster was dropped whole."""
+        if not len(labels) or labels.max() < 0:
+            return labels
+        k = int(labels.max()) + 1
+        cnt, wide = ck.label_spread(np.asarray(xyz), labels, k)
+        redo = (cnt > 2 * self.max_points) | (wide > 2 * self.max_width + self.lam)
+        if not redo.any():
+            return labels
+        sel = (labels >= 0) & redo[labels]
+        # the tighter tolerance on those points alone: no pair they were not in at the full one can join now
+        f = self.retry_factor
+        tol = np.where(sel, np.maximum(self.tol * f, self.tol_per_m * f * np.sqrt(nb.range2)), 0.0)
+        fine = nb.components(tol).astype(np.int64)
+        out = labels.copy()
+        out[sel] = np.where(fine[sel] >= 0, fine[sel] + k, -1)
+        return out
 
     def _split(self, p: np.ndarray, lab: np.ndarray, boxes: Boxes, k: int) -> tuple[np.ndarray, int]:
         """dp-means on the ground positions of clusters wide enough to hold two people: where the whole body is
