@@ -45,27 +45,6 @@ def label_max(values, lab, k):
 
 
 @njit(cache=True)
-def label_spread(xyz, lab, k):
-    """(k,) count and (k,) largest horizontal extent along x or y of each label (-1: skipped)."""
-    cnt = np.zeros(k, dtype=np.int64)
-    lo = np.full((k, 2), np.inf)
-    hi = np.full((k, 2), -np.inf)
-    for i in range(len(lab)):
-        c = lab[i]
-        if c < 0:
-            continue
-        cnt[c] += 1
-        for a in range(2):
-            lo[c, a] = min(lo[c, a], xyz[i, a])
-            hi[c, a] = max(hi[c, a], xyz[i, a])
-    wide = np.zeros(k)
-    for c in range(k):
-        if cnt[c]:
-            wide[c] = max(hi[c, 0] - lo[c, 0], hi[c, 1] - lo[c, 1])
-    return cnt, wide
-
-
-@njit(cache=True)
 def moments(xyz, lab, k):
     """For labels 0..k-1 (-1: skipped): count, minimum range, mean (k, 3), covariance (k, 3, 3) and the
     bounding box (k, 3) min / max."""

@@ -160,7 +160,8 @@ class Clusterer:
         if not len(labels) or labels.max() < 0:
             return labels
         k = int(labels.max()) + 1
-        cnt, wide = ck.label_spread(np.asarray(xyz), labels, k)
+        cnt, _, _, _, lo, hi = ck.moments(np.asarray(xyz, dtype=np.float64), labels, k)
+        wide = np.maximum(hi[:, 0] - lo[:, 0], hi[:, 1] - lo[:, 1])
         redo = (cnt > 2 * self.max_points) | (wide > 2 * self.max_width + self.lam)
         if not redo.any():
             return labels
