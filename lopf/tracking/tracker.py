@@ -192,10 +192,8 @@ class Tracker:
             return {}
         zp, S = self.bank.gating()
         z, app = self._candidates(obs)
-        cost = mahalanobis2(z, zp, S)
-        diff = z[None] - zp[:, None]
-        dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
-        allowed = (cost < chi2) & (dist < self.cfg.max_gate_m) & np.asarray(eligible)[:, None]
+        cost, in_gate = self._gate(z, zp, S, chi2)
+        allowed = in_gate & np.asarray(eligible)[:, None]
         if self.cfg.own_chi2 > 0:  # a detection that one confirmed track explains well, and no other, is its own
             confirmed = np.array([t.state == TrackState.CONFIRMED for t in self.tracks])
             near = (cost < self.cfg.own_chi2) & allowed & confirmed[:, None]
@@ -219,19 +217,26 @@ class Tracker:
         self._took(pairs, obs, stamp_ns, is_weak)
         return dict(pairs)
 
+    def _gate(self, z: np.ndarray, zp: np.ndarray, S: np.ndarray, chi2: float) -> tuple[np.ndarray, np.ndarray]:
+        """(T, D) squared Mahalanobis distances of positions z (D, 2) from the predictions, and whether each lies in
+        the gate (under chi2, and nearer than max_gate_m)."""
+        cost = mahalanobis2(z, zp, S)
+        diff = z[None] - zp[:, None]
+        dist = np.sqrt(diff[..., 0] ** 2 + diff[..., 1] ** 2)
+        return cost, (cost < chi2) & (dist < self.cfg.max_gate_m)
+
     def _contested(self, zp: np.ndarray, S: np.ndarray, allowed: np.ndarray, eligible: list[bool], chi2: float):
         """(T, D) booleans: track i's prediction lies behind an eligible confirmed track's, and detection j is the
         one cluster in that track's gate (weak clusters counted). A person behind another is seldom seen, so the one
         cluster there is more likely the person in front: in the likelihood's terms the hidden track's chance of
         being detected is low (0.3 against 0.9: 2 ln(0.7 / 0.3) - 2 ln(0.1 / 0.9) = 6.1 more for a pair). Where the
         track in front has a cluster of its own besides, the other one is the hidden person showing."""
-        weak_in = np.zeros(len(zp), dtype=bool)
-        if len(self._weak_xy):
-            d2 = mahalanobis2(self._weak_xy, zp, S)
-            near = np.linalg.norm(self._weak_xy[None] - zp[:, None], axis=2) < self.cfg.max_gate_m
-            weak_in = ((d2 < chi2) & near).any(axis=1)
         front = np.array([t.state == TrackState.CONFIRMED for t in self.tracks]) & np.asarray(eligible)
-        front &= (allowed.sum(axis=1) == 1) & ~weak_in
+        front &= allowed.sum(axis=1) == 1
+        if not front.any():  # the cascade's second stage has no confirmed track
+            return np.zeros(allowed.shape, dtype=bool)
+        if len(self._weak_xy):
+            front &= ~self._gate(self._weak_xy, zp, S, chi2)[1].any(axis=1)
         hides = hidden_by(self.sensor_xy, zp, HIDDEN_AHEAD_M, HIDDEN_WIDTH_M) & front[None, :]  # [i, k]: k hides i
         return (hides.astype(np.int32) @ allowed.astype(np.int32)) > 0
 
