@@ -3,7 +3,8 @@
 within 15 m, by range, standing against walking people, the close partial views a follower sees (1-2 m), and
 pairs side by side. Prints markdown (or --json).
 
-    python scripts/eval_detection.py [--seeds 100 101] [--frames 60] [--every 5] [--checkpoint FILE] [--json]
+    python scripts/eval_detection.py [--seeds 100 101] [--frames 60] [--every 5] [--checkpoint FILE] [--config FILE]
+        [--json]
 """
 
 from __future__ import annotations
@@ -13,8 +14,9 @@ import json
 
 import numpy as np
 
-from lopf.config import LopfConfig
+from lopf.config import LopfConfig, load_config
 from lopf.detection.detector import Detector
+from lopf.errors import ConfigError
 from lopf.eval.detection import DetectionMetrics
 from lopf.io.labels import label_frame
 from lopf.sim.simulator import Simulation
@@ -44,8 +46,12 @@ def person_found(xyz, clusters, box) -> bool:
     return bool(np.any(clusters.is_person & (hits * 2 > counts)))
 
 
-def evaluate(seeds, frames: int, every: int, log=print, checkpoint: str = "") -> dict:
-    detector = Detector.from_config(LopfConfig(classifier={"checkpoint": checkpoint}))
+def evaluate(seeds, frames: int, every: int, log=print, checkpoint: str = "", config: LopfConfig | None = None) -> dict:
+    config = config or LopfConfig()
+    if checkpoint:
+        classifier = config.classifier.model_copy(update={"checkpoint": checkpoint})
+        config = config.model_copy(update={"classifier": classifier})
+    detector = Detector.from_config(config)
     within, overall = DetectionMetrics(max_range_m=15.0), DetectionMetrics()
     split = Found()
     per_scenario = {}
@@ -91,10 +97,15 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=40)
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--checkpoint", default="", help="a detector checkpoint (default: the one shipped with lopf)")
+    ap.add_argument("--config", default=None, help="a lopf config file for the detector (default: lopf's defaults)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     log = (lambda *_: None) if args.json else print
-    r = evaluate(args.seeds, args.frames, args.every, log=log, checkpoint=args.checkpoint)
+    try:
+        config = load_config(args.config)
+    except ConfigError as err:
+        raise SystemExit(f"error: {err}") from None
+    r = evaluate(args.seeds, args.frames, args.every, log=log, checkpoint=args.checkpoint, config=config)
     if args.json:
         print(json.dumps(r, indent=2))
         return

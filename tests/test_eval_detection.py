@@ -72,3 +72,23 @@ def test_box_overlap():
     assert boxes_overlap(*a, np.array([1.1, 0, 0]), np.ones(3), np.pi / 4)  # turned, its corner reaches in
     assert not boxes_overlap(*a, np.array([0, 0, 1.5]), np.ones(3), 0.0)
     assert isinstance(Boxes(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)), Boxes)
+
+
+def test_the_evaluation_script_reports_a_config_it_cannot_use(tmp_path):
+    """`scripts/eval_detection.py --config FILE` evaluates the detector of that config; a file it cannot read or a
+    setting lopf does not know is one clear message, not a traceback."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scripts" / "eval_detection.py"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("clustering:\n  retry_factr: 0.6\n")
+    for path, what in ((tmp_path / "none.yaml", "cannot read config"), (bad, "unknown key 'clustering.retry_factr'")):
+        proc = subprocess.run(
+            [sys.executable, str(script), "--config", str(path), "--seeds", "100", "--frames", "1"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert proc.returncode != 0 and what in proc.stderr and "Traceback" not in proc.stderr, proc.stderr

@@ -165,3 +165,22 @@ def test_training_config_is_strict(tmp_path: Path):
     path.write_text(yaml.safe_dump({"train": {"epoch": 3}}))
     with pytest.raises(ConfigError, match="epoch"):
         load(path)
+
+
+def test_the_dataset_is_cut_by_the_detector_settings_it_names(tmp_path: Path):
+    """`dataset.lopf` sets the front end that cuts the clusters, so a network is trained on what it will see."""
+    from training.config import load
+
+    base = {"scenarios": ["side-by-side"], "seeds": [0], "frames": 1, "copies": 0, "workers": 1}
+    default = build(TrainingConfig.model_validate({"dataset": base}).dataset, log=lambda *_: None)
+    path = tmp_path / "t.yaml"
+    path.write_text(yaml.safe_dump({"dataset": {**base, "lopf": {"clustering": {"max_points": 150}}}}))
+    small = build(load(path).dataset, log=lambda *_: None)
+    assert np.diff(default.offsets).max() > 150 >= np.diff(small.offsets).max()
+    assert 0 < len(small) < len(default)
+
+    path.write_text(yaml.safe_dump({"dataset": {"lopf": {"clustering": {"max_pionts": 150}}}}))
+    from lopf.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"dataset\.lopf: unknown key 'clustering\.max_pionts'"):
+        load(path)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lopf.config import LopfConfig
+from lopf.config import load_config
 from lopf.detection.detector import Detector
 from training.config import DatasetConfig, load
 from training.dataset import Augmenter, ClusterSet, decimate_to_vlp16, frame_clusters
@@ -31,7 +31,7 @@ def sim_job(args) -> ClusterSet:
     sensor = str(rng.choice(sensors, p=np.asarray(weights) / sum(weights)))
     mount = float(rng.uniform(*cfg.mount_height_m))
     sim = Simulation(make_scenario(name, seed=seed, sensor=sensor, mount_height_m=mount))
-    detector = Detector.from_config(LopfConfig(), front_end_only=True)
+    detector = Detector.from_config(load_config(overrides=cfg.lopf), front_end_only=True)
     augmenter = Augmenter(rng)
     sets = []
     for i in range(0, min(sim.spec.frames, cfg.frames * cfg.every), cfg.every):
@@ -56,7 +56,7 @@ def recording_job(args) -> ClusterSet:
     src = open_source(source)
     names = [p.name for p in src.files] if hasattr(src, "files") else [f"{i:06d}" for i in range(src.n_frames)]
     labels = read_labels(labels_path, names)
-    detector = Detector.from_config(LopfConfig(), front_end_only=True)
+    detector = Detector.from_config(load_config(overrides=cfg.lopf), front_end_only=True)
     sets = []
     for frame in src:
         lf = labels.get(frame.index)

@@ -7,6 +7,7 @@ from pathlib import Path
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from lopf.config import load_config
 from lopf.errors import ConfigError
 
 
@@ -34,6 +35,11 @@ class DatasetConfig(Strict):
         "(an arm split off the body) is not a person; 0: every cluster of a person's points is (the shipped recipe)",
     )
     workers: int = Field(2, ge=1)
+    lopf: dict = Field(
+        default_factory=dict,
+        description="lopf settings for the detector front end that cuts the clusters, as in configs/default.yaml "
+        "(e.g. {clustering: {retry_factor: 0.6}}); the rest keep lopf's defaults. Train on the clusters you will run",
+    )
     recordings: list[dict] = Field(
         default_factory=list, description="your own labelled recordings: [{source: PATH, labels: PATH}]"
     )
@@ -69,8 +75,13 @@ def load(path: str | Path | None) -> TrainingConfig:
     if path is None:
         return TrainingConfig()
     try:
-        return TrainingConfig.model_validate(yaml.safe_load(Path(path).read_text()) or {})
+        cfg = TrainingConfig.model_validate(yaml.safe_load(Path(path).read_text()) or {})
     except OSError as err:
         raise ConfigError(f"{path}: cannot read: {err.strerror or err}") from None
     except (yaml.YAMLError, ValidationError) as err:
         raise ConfigError(f"{path}: {err}") from None
+    try:
+        load_config(overrides=cfg.dataset.lopf)
+    except ConfigError as err:
+        raise ConfigError(f"{path}: dataset.lopf: {str(err).split(': ', 1)[-1]}") from None
+    return cfg

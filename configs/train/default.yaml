@@ -14,6 +14,7 @@ dataset:
   copies: 1                   # augmented copies of every cluster (turned, thinned, farther, jittered)
   piece_ratio: 0.0            # a cluster with under this share of the points of its person's largest cluster is not a person (0: every cluster is; the shipped checkpoint)
   workers: 2
+  lopf: {}                    # lopf settings of the detector front end that cuts the clusters, as in configs/default.yaml ({}: its defaults)
   recordings: []              # your own: [{source: path/to/recording, labels: path/to/labels}]
 train:
   grid: [8, 8, 4]
