@@ -44,7 +44,7 @@ clustering:
   min_top_m: 0.6  # a cluster's top stands at least this high above the ground (a person's, seen at any range)
   max_top_m: 2.2  # a cluster's top stands at most this high above the ground (taller: a pole, a tree or a wall that the region of interest cut, not a person)
   min_thickness_m: 0.012  # clusters of 30 points or more whose horizontal section lies closer than this (RMS) to a line are walls or panels, not bodies
-  retry_factor: 0.0  # a cluster too large (over twice max_points) or too wide (for two people side by side) to hold people is clustered again with both tolerances times this, and its pieces are filtered as any cluster: a person who stands beside a wall joins it at the full tolerance (0, the default: such clusters are dropped; 0.6 finds that person, but the wall's pieces cost precision indoors)
+  retry_factor: 0.6  # a cluster too large (over twice max_points) or too wide (for two people side by side) to hold people is clustered again with both tolerances times this (0: such a cluster is dropped whole): a person who stands beside a wall joins it at the full tolerance. The pieces are filtered and scored as any cluster, but are no person detections: only the target's track may take them, so the target beside a wall stays tracked while the wall's door frames and corners start no track
 classifier:
   checkpoint: ''  # CNN checkpoint file; empty: the one shipped with lopf
   threshold: 0.5  # person when the CNN's person probability exceeds this

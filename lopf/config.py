@@ -127,13 +127,14 @@ class ClusterConfig(Strict):
         "walls or panels, not bodies",
     )
     retry_factor: float = Field(
-        0.0,
+        0.6,
         ge=0,
         lt=1,
         description="a cluster too large (over twice max_points) or too wide (for two people side by side) to hold "
-        "people is clustered again with both tolerances times this, and its pieces are filtered as any cluster: a "
-        "person who stands beside a wall joins it at the full tolerance (0, the default: such clusters are dropped; "
-        "0.6 finds that person, but the wall's pieces cost precision indoors)",
+        "people is clustered again with both tolerances times this (0: such a cluster is dropped whole): a person "
+        "who stands beside a wall joins it at the full tolerance. The pieces are filtered and scored as any cluster, "
+        "but are no person detections: only the target's track may take them, so the target beside a wall stays "
+        "tracked while the wall's door frames and corners start no track",
     )
 
 

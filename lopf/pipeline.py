@@ -90,8 +90,9 @@ class Follower:
         self.last_ns = frame.stamp_ns
         # tracks in the world frame
         t = time.perf_counter()
-        people, weak = self._observations(found.clusters)
-        result.tracks = self.tracker.step(frame.stamp_ns, people, weak, self.T_world_sensor[:2, 3])
+        people, weak, pieces = self._observations(found.clusters)
+        sensor_xy = self.T_world_sensor[:2, 3]
+        result.tracks = self.tracker.step(frame.stamp_ns, people, weak, sensor_xy, pieces, self.target.track_id)
         ms["tracking"] = (time.perf_counter() - t) * 1e3
         # the target
         t = time.perf_counter()
@@ -109,17 +110,20 @@ class Follower:
         self._last = result
         return result
 
-    def _observations(self, clusters) -> tuple[list[Observation], list[Observation]]:
-        """Person detections, and the weaker clusters that may keep a track alive, in the world frame."""
+    def _observations(self, clusters) -> tuple[list[Observation], list[Observation], list[Observation]]:
+        """Person detections, the weaker clusters that may keep a track alive, and the pieces of clusters clustered
+        again that the network calls people (only the target's track may take them), in the world frame."""
         if clusters is None or len(clusters) == 0:
-            return [], []
+            return [], [], []
         T = self.T_world_sensor
         c = body_centres(clusters.centroid, self.cfg.tracking.centre_offset_m) @ T[:3, :3].T + T[:3, 3]
         person = clusters.is_person
-        weak = ~person & (clusters.score > self.cfg.tracking.weak_score)
+        retried = np.zeros(len(clusters), bool) if clusters.retried is None else clusters.retried
+        piece = retried & (clusters.score > self.detector.classifier.threshold)
+        weak = ~person & ~retried & (clusters.score > self.cfg.tracking.weak_score)
         pf = self.cfg.tracking.filter == "pf"  # only the particle filter weighs appearance
-        out: tuple[list, list] = ([], [])
-        for which, mask in ((0, person), (1, weak)):
+        out: tuple[list, list, list] = ([], [], [])
+        for which, mask in ((0, person), (1, weak), (2, piece)):
             for i in np.flatnonzero(mask):
                 d = clusters.detection(i)
                 out[which].append(Observation(c[i, :2], float(c[i, 2]), d, appearance_vector(d) if pf else None))

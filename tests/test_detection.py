@@ -335,7 +335,8 @@ def test_a_person_beside_a_wall_is_clustered_apart_from_it():
     points join the wall's in one cluster of 11,099 points, dropped whole (over twice clustering.max_points), and the
     target's track starved in every other frame. With clustering.retry_factor (an option: a wall's pieces cost
     precision indoors) such a cluster is clustered again at that share of the tolerances, and the target comes out as
-    a cluster of their own."""
+    a cluster of their own. Such pieces are no person detections on their own (a wall's door frames would be too):
+    they are marked `retried`, for the tracker to continue tracks with."""
     frame, rec = sim_frame("crowd", seed=9003, i=188)
     target = next(o["id"] for o in rec["objects"] if o["target"])
     kept = {}
@@ -350,6 +351,10 @@ def test_a_person_beside_a_wall_is_clustered_apart_from_it():
             assert (labels == main).mean() > 0.99 and (inst[seg.labels == main] == target).all()
             assert seg.boxes.size[:, :2].max() <= 1.2 + 1e-6
     assert kept[0.6] > 0.99 and kept[0.0] == 0.0, kept
+    out = Detector.from_config(LopfConfig(clustering={"retry_factor": 0.6})).detect(frame.points)
+    c = np.bincount(out.clusters.labels[(frame.points["instance"] == target) & (out.clusters.labels >= 0)]).argmax()
+    assert out.clusters.retried[c] and out.clusters.score[c] > 0.5 and not out.clusters.is_person[c]
+    assert not (out.clusters.retried & out.clusters.is_person).any()
 
 
 def test_clusters_taller_than_people_are_dropped():

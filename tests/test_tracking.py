@@ -200,6 +200,33 @@ def test_a_person_hidden_for_seconds_gets_their_own_track_back_whatever_the_cost
         assert abs(out[0].position_m[0] - 6.4) < 0.15 and abs(out[0].position_m[1] - 0.4) < 0.1
 
 
+def test_pieces_of_a_cluster_clustered_again_go_to_the_targets_track_only():
+    """Pieces of a cluster clustered again (clustering.retry_factor: the target beside a wall, or the wall's own
+    door frames) start no track, and only the target's track, confirmed or lost a while, takes them."""
+
+    def run(piece_track: int | None) -> list:
+        tr = Tracker(tracking_cfg())
+        ns = lambda k: int(k * 1e8)  # noqa: E731
+        door = obs(3.0, 2.0)
+        for k in range(10):  # a door frame, in every frame: never a track
+            assert tr.step(ns(k), [], [], None, [door], piece_track) == []
+        for k in range(10, 20):  # someone walks up, tracked
+            out = tr.step(ns(k), [obs(1.0 + 0.1 * (k - 10), 0.0)], [], None, [door], piece_track)
+        assert [(t.track_id, t.state) for t in out] == [(1, TrackState.CONFIRMED)]
+        for k in range(20, 27):  # beside the wall they are one cluster with it, dropped: their track is lost
+            out = tr.step(ns(k), [], [], None, [door], piece_track)
+        assert out[0].state == TrackState.LOST
+        for k in range(27, 40):  # clustered again, they are a piece
+            out = tr.step(ns(k), [], [], None, [obs(2.0, 0.0), door], piece_track)
+        return out
+
+    out = run(1)  # their track is the target's: it takes the piece back and follows it
+    assert [(t.track_id, t.state) for t in out] == [(1, TrackState.CONFIRMED)]
+    assert np.allclose(out[0].position_m[:2], [2.0, 0.0], atol=0.1)
+    assert [t.state for t in run(None)] == [TrackState.LOST]
+    assert [t.state for t in run(2)] == [TrackState.LOST]
+
+
 def test_a_detection_between_a_person_and_someone_hidden_behind_them_goes_to_the_one_in_view():
     """Someone walks behind another person (seen from the sensor) and is hidden for three frames; their track
     coasts, and its spread grows. Then the one in view shows 0.2 m off their own track's prediction, 0.29 m off the
@@ -390,6 +417,16 @@ def test_a_passer_by_hidden_behind_the_target_does_not_take_them_in_a_crowd():
     assert run_sim("crowd", 8000, follower(tracking={"hidden_cost": 0.0}, **odometry), 235).summary()["swaps"] == 1
     m = run_sim("cluttered-4", 8000, follower(**odometry), 60).summary()
     assert m["swaps"] == 0 and m["tt"] > 0.95
+
+
+def test_a_target_beside_a_wall_keeps_their_track():
+    """`crowd` seed 9003: the target stands 1 m from the robot beside a wall and in about every other frame is one
+    cluster with it, dropped whole; their track starved and the target was lost and recaptured again and again.
+    Clustered again (clustering.retry_factor), they are a piece that continues their track."""
+    m = run_sim("crowd", 9003, follower(clustering={"retry_factor": 0.6}), 230).summary()
+    assert m["tt"] > 0.98 and m["recaptures"] == 0 and m["swaps"] == 0, m
+    m = run_sim("crowd", 9003, follower(clustering={"retry_factor": 0.0}), 230).summary()
+    assert m["tt"] < 0.93 and m["recaptures"] >= 3, m
 
 
 def test_a_persons_position_is_the_bodys_centre_behind_the_near_side_the_sensor_sees():

@@ -94,7 +94,7 @@ class Clusterer:
         min_top_m=0.6,
         max_top_m=2.2,
         min_thickness_m=0.012,
-        retry_factor=0.0,
+        retry_factor=0.6,
         neighbours="auto",
     ):
         self.tol, self.tol_per_m = tolerance_m, tolerance_per_m
@@ -109,12 +109,14 @@ class Clusterer:
     def from_config(cls, cfg) -> Clusterer:
         return cls(**cfg.model_dump())
 
-    def cluster(self, xyz: np.ndarray, nb, height: np.ndarray | None = None) -> tuple[np.ndarray, Boxes]:
-        """(labels (N,) with -1 for points in no kept cluster, boxes of the kept clusters 0..K-1); `height`: of
-        each point above the ground, when known."""
+    def cluster(self, xyz: np.ndarray, nb, height: np.ndarray | None = None) -> tuple[np.ndarray, Boxes, np.ndarray]:
+        """(labels (N,) with -1 for points in no kept cluster, boxes of the kept clusters 0..K-1, whether each came
+        from a cluster clustered again (`retry_factor`) (K,)); `height`: of each point above the ground, when
+        known."""
         labels = euclidean_clusters(xyz, nb, self.tol, self.tol_per_m)
+        again = None
         if self.retry_factor > 0:
-            labels = self._retry(xyz, nb, labels)
+            labels, again = self._retry(xyz, nb, labels)
         # clusters of a size that could hold people (two side by side: twice the points of one)
         cnt = np.bincount(labels[labels >= 0]) if (labels >= 0).any() else np.zeros(0, dtype=np.int64)
         labels = compact(labels, (cnt >= self.min_points) & (cnt <= 2 * self.max_points))
@@ -150,21 +152,24 @@ class Clusterer:
             ok &= (top >= self.min_top) & (top <= self.max_top)
         out = np.full(len(xyz), -1, dtype=np.int64)
         out[idx] = compact(lab, ok)
-        return out, Boxes(boxes.centroid[ok], boxes.size[ok], boxes.yaw[ok])
+        retried = np.zeros(int(ok.sum()), dtype=bool)
+        if again is not None:
+            retried[out[again & (out >= 0)]] = True
+        return out, Boxes(boxes.centroid[ok], boxes.size[ok], boxes.yaw[ok]), retried
 
-    def _retry(self, xyz: np.ndarray, nb, labels: np.ndarray) -> np.ndarray:
+    def _retry(self, xyz: np.ndarray, nb, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Labels with the points of clusters too large or too wide to hold people (wider along x or y than two
         people side by side, which the box's own axes would find too) clustered again at the tighter tolerances
-        (`retry_factor`): a person standing within the tolerance of a wall is one cluster with it, and that
-        cluster was dropped whole."""
+        (`retry_factor`), and which points were (None: none): a person standing within the tolerance of a wall
+        is one cluster with it, and that cluster was dropped whole."""
         if not len(labels) or labels.max() < 0:
-            return labels
+            return labels, None
         k = int(labels.max()) + 1
         cnt, _, _, _, lo, hi = ck.moments(np.asarray(xyz, dtype=np.float64), labels, k)
         wide = np.maximum(hi[:, 0] - lo[:, 0], hi[:, 1] - lo[:, 1])
         redo = (cnt > 2 * self.max_points) | (wide > 2 * self.max_width + self.lam)
         if not redo.any():
-            return labels
+            return labels, None
         sel = (labels >= 0) & redo[labels]
         # the tighter tolerance on those points alone: no pair they were not in at the full one can join now
         f = self.retry_factor
@@ -172,7 +177,7 @@ class Clusterer:
         fine = nb.components(tol).astype(np.int64)
         out = labels.copy()
         out[sel] = np.where(fine[sel] >= 0, fine[sel] + k, -1)
-        return out
+        return out, sel
 
     def _split(self, p: np.ndarray, lab: np.ndarray, boxes: Boxes, k: int) -> tuple[np.ndarray, int]:
         """dp-means on the ground positions of clusters wide enough to hold two people: where the whole body is

@@ -32,6 +32,7 @@ class Clusters:
     intensity_hist: np.ndarray | None = None  # (K, 8)
     top_m: np.ndarray | None = None  # (K,) top above the ground
     profile: np.ndarray | None = None  # (K, 2) mean intensity of legs and torso
+    retried: np.ndarray | None = None  # (K,) a piece of a cluster clustered again: never a person on its own
 
     def __len__(self) -> int:
         return len(self.score)
@@ -63,6 +64,7 @@ class Segments:
     ground: np.ndarray  # (N_frame,) bool
     n_frame: int
     height: np.ndarray | None = None  # of the kept points above the ground plane (None: no plane)
+    retried: np.ndarray | None = None  # (K,) clusters that are pieces of one clustered again
 
     def frame_labels(self) -> np.ndarray:
         out = np.full(self.n_frame, -1, dtype=np.int64)
@@ -159,9 +161,9 @@ class Detector:
         nb.keep(self.outliers.inliers(p, nb))
         lap("outliers")
         # Euclidean clusters, dp-means splits, size filters
-        labels, boxes = self.clusterer.cluster(p, nb, height)
+        labels, boxes, retried = self.clusterer.cluster(p, nb, height)
         lap("clusters")
-        return Segments(xyz=p, index=roi, labels=labels, boxes=boxes, ground=ground, n_frame=n, height=height)
+        return Segments(p, roi, labels, boxes, ground, n, height, retried)
 
     def detect(self, points: np.ndarray) -> DetectionOutput:
         ms: dict[str, float] = {}
@@ -185,7 +187,10 @@ class Detector:
             np.zeros(0) if seg.height is None else seg.height,
             np.asarray(INTENSITY_BANDS),
         )
-        person = score > self.classifier.threshold
-        clusters = Clusters(seg.frame_labels(), boxes, centroid, cnt, feats, score, person, hist, top, profile)
+        # a piece of a cluster clustered again (a person beside a wall, or the wall's own door frames and corners)
+        # is no person detection: it may keep a confirmed track alive, as a weak cluster does
+        retried = np.zeros(k, dtype=bool) if seg.retried is None else seg.retried
+        person = (score > self.classifier.threshold) & ~retried
+        clusters = Clusters(seg.frame_labels(), boxes, centroid, cnt, feats, score, person, hist, top, profile, retried)
         dets = [clusters.detection(i) for i in np.flatnonzero(person)]
         return DetectionOutput(dets, clusters, seg.ground, ms)

@@ -95,10 +95,18 @@ class Tracker:
         self.__init__(self.cfg)
 
     def step(
-        self, stamp_ns: int, people: list[Observation], weak: list[Observation], sensor_xy: np.ndarray | None = None
+        self,
+        stamp_ns: int,
+        people: list[Observation],
+        weak: list[Observation],
+        sensor_xy: np.ndarray | None = None,
+        pieces: list[Observation] | None = None,
+        piece_track: int | None = None,
     ) -> list[Track]:
         """One frame: predict to its time, associate, update, manage the lifecycle. `sensor_xy`: where the sensor
-        stands (world frame; None: not known, and no track counts as hidden). Returns the live tracks."""
+        stands (world frame; None: not known, and no track counts as hidden). `pieces`: pieces of clusters
+        clustered again that the network calls people, which only track `piece_track` (the target's) may take.
+        Returns the live tracks."""
         cfg = self.cfg
         self.sensor_xy = None if sensor_xy is None else np.asarray(sensor_xy, dtype=float)[:2]
         self._weak_xy = np.array([o.xy for o in weak]).reshape(-1, 2)
@@ -128,9 +136,20 @@ class Tracker:
             unmatched = [j for j in unmatched if j not in taken]
         # 2) confirmed tracks left over may take a weak cluster inside a tighter gate (a lost one may not: coasting,
         # it would be revived by whatever object its prediction runs into)
+        took_weak: dict = {}
         if weak and cfg.weak_score < 1:
             eligible = [t.state == TrackState.CONFIRMED and i not in matched for i, t in enumerate(self.tracks)]
-            self._associate(weak, eligible, cfg.weak_gate_chi2, stamp_ns, is_weak=True)
+            took_weak = self._associate(weak, eligible, cfg.weak_gate_chi2, stamp_ns, is_weak=True)
+        # 2b) the target's track, confirmed or lost, that took nothing may take a piece of a cluster clustered again
+        # (clustering.retry_factor): the target standing beside a wall, one cluster with it at the full tolerance.
+        # Nobody else's track takes them, and they start none: most are the wall's own door frames and corners
+        if pieces and piece_track is not None:
+            free = [i not in matched and i not in took_weak for i in range(len(self.tracks))]
+            eligible = [
+                f and t.track_id == piece_track and t.state != TrackState.TENTATIVE
+                for f, t in zip(free, self.tracks, strict=True)
+            ]
+            self._associate(pieces, eligible, cfg.gate_chi2, stamp_ns, is_weak=True)
         self.bank.end_frame()
         # 3) births from the person detections no track took, but for pieces of a person a confirmed track took
         # (an arm split off the body: its own track would compete with the person's)
