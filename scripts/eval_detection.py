@@ -46,12 +46,8 @@ def person_found(xyz, clusters, box) -> bool:
     return bool(np.any(clusters.is_person & (hits * 2 > counts)))
 
 
-def evaluate(seeds, frames: int, every: int, log=print, checkpoint: str = "", config: LopfConfig | None = None) -> dict:
-    config = config or LopfConfig()
-    if checkpoint:
-        classifier = config.classifier.model_copy(update={"checkpoint": checkpoint})
-        config = config.model_copy(update={"classifier": classifier})
-    detector = Detector.from_config(config)
+def evaluate(seeds, frames: int, every: int, log=print, config: LopfConfig | None = None) -> dict:
+    detector = Detector.from_config(config or LopfConfig())
     within, overall = DetectionMetrics(max_range_m=15.0), DetectionMetrics()
     split = Found()
     per_scenario = {}
@@ -102,10 +98,10 @@ def main() -> None:
     args = ap.parse_args()
     log = (lambda *_: None) if args.json else print
     try:
-        config = load_config(args.config)
+        config = load_config(args.config, {"classifier": {"checkpoint": args.checkpoint}} if args.checkpoint else None)
     except ConfigError as err:
         raise SystemExit(f"error: {err}") from None
-    r = evaluate(args.seeds, args.frames, args.every, log=log, checkpoint=args.checkpoint, config=config)
+    r = evaluate(args.seeds, args.frames, args.every, log=log, config=config)
     if args.json:
         print(json.dumps(r, indent=2))
         return

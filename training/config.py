@@ -38,7 +38,7 @@ class DatasetConfig(Strict):
     lopf: dict = Field(
         default_factory=dict,
         description="lopf settings for the detector front end that cuts the clusters, as in configs/default.yaml "
-        "(e.g. {clustering: {retry_factor: 0.6}}); the rest keep lopf's defaults. Train on the clusters you will run",
+        "(e.g. {clustering: {tolerance_m: 0.2}}); the rest keep lopf's defaults. Train on the clusters you will run",
     )
     recordings: list[dict] = Field(
         default_factory=list, description="your own labelled recordings: [{source: PATH, labels: PATH}]"

@@ -61,10 +61,10 @@ class Segments:
     index: np.ndarray
     labels: np.ndarray
     boxes: Boxes
+    retried: np.ndarray  # (K,) clusters that are pieces of one clustered again (clustering.retry_factor)
     ground: np.ndarray  # (N_frame,) bool
     n_frame: int
     height: np.ndarray | None = None  # of the kept points above the ground plane (None: no plane)
-    retried: np.ndarray | None = None  # (K,) clusters that are pieces of one clustered again
 
     def frame_labels(self) -> np.ndarray:
         out = np.full(self.n_frame, -1, dtype=np.int64)
@@ -163,7 +163,7 @@ class Detector:
         # Euclidean clusters, dp-means splits, size filters
         labels, boxes, retried = self.clusterer.cluster(p, nb, height)
         lap("clusters")
-        return Segments(p, roi, labels, boxes, ground, n, height, retried)
+        return Segments(p, roi, labels, boxes, retried, ground, n, height)
 
     def detect(self, points: np.ndarray) -> DetectionOutput:
         ms: dict[str, float] = {}
@@ -188,9 +188,10 @@ class Detector:
             np.asarray(INTENSITY_BANDS),
         )
         # a piece of a cluster clustered again (a person beside a wall, or the wall's own door frames and corners)
-        # is no person detection: it may keep a confirmed track alive, as a weak cluster does
-        retried = np.zeros(k, dtype=bool) if seg.retried is None else seg.retried
-        person = (score > self.classifier.threshold) & ~retried
-        clusters = Clusters(seg.frame_labels(), boxes, centroid, cnt, feats, score, person, hist, top, profile, retried)
+        # is no person detection: only the target's track may take it (the tracker's step 2b)
+        person = (score > self.classifier.threshold) & ~seg.retried
+        clusters = Clusters(
+            seg.frame_labels(), boxes, centroid, cnt, feats, score, person, hist, top, profile, seg.retried
+        )
         dets = [clusters.detection(i) for i in np.flatnonzero(person)]
         return DetectionOutput(dets, clusters, seg.ground, ms)

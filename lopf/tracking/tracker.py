@@ -14,7 +14,9 @@ within `twin_m` of a confirmed track's prediction starts no track either: closer
 that person, split in two clusters or stepping past a gate the filter drew too tight; a track that took nothing
 takes it. A track whose prediction lies behind a confirmed track's, seen from the sensor, pays `hidden_cost` more
 for the one cluster in the gate of the track in front: a person behind another is seldom seen, and their coasting
-track, its gate grown wide, would otherwise take the detection of the person in view.
+track, its gate grown wide, would otherwise take the detection of the person in view. Pieces of a cluster clustered
+again (`clustering.retry_factor`: the target beside a wall, or the wall's door frames) start no track; only the
+target's track may take one, when nothing else updated it.
 """
 
 from __future__ import annotations
@@ -144,10 +146,12 @@ class Tracker:
         # (clustering.retry_factor): the target standing beside a wall, one cluster with it at the full tolerance.
         # Nobody else's track takes them, and they start none: most are the wall's own door frames and corners
         if pieces and piece_track is not None:
-            free = [i not in matched and i not in took_weak for i in range(len(self.tracks))]
             eligible = [
-                f and t.track_id == piece_track and t.state != TrackState.TENTATIVE
-                for f, t in zip(free, self.tracks, strict=True)
+                t.track_id == piece_track
+                and t.state != TrackState.TENTATIVE
+                and i not in matched
+                and i not in took_weak
+                for i, t in enumerate(self.tracks)
             ]
             self._associate(pieces, eligible, cfg.gate_chi2, stamp_ns, is_weak=True)
         self.bank.end_frame()
