@@ -50,6 +50,8 @@ classifier:
   threshold: 0.5  # person when the CNN's person probability exceeds this
   grid: [8, 8, 4]  # the checkpoint's f5 voxel grid must be this
   threads: 1  # torch threads
+  min_visible_fraction: 0.4  # a cluster shorter than this share of what the sensor would show of a person `visible_height_m` tall standing at its range (its beams' reach above and below at that range, less one gap between beams) is no person, whatever the CNN says: a box, a chair back or a table edge at 3 m shows 0.4 m where a person shows 1.3 m. It stays a candidate cluster (a weak one may keep a track alive) (0: off)
+  visible_height_m: 1.5  # ... (m)
 odometry:
   mode: auto  # sensor poses: auto (the source's when it has them, else fixed) | none (fixed) | truth | kiss_icp | poses (a file)
   poses_file: ''  # mode poses: a TUM (stamp x y z qx qy qz qw) or KITTI (3x4) poses file

@@ -143,6 +143,16 @@ class ClassifierConfig(Strict):
     threshold: float = Field(0.5, gt=0, lt=1, description="person when the CNN's person probability exceeds this")
     grid: tuple[int, int, int] = Field((8, 8, 4), description="the checkpoint's f5 voxel grid must be this")
     threads: int = Field(1, ge=1, description="torch threads")
+    min_visible_fraction: float = Field(
+        0.4,
+        ge=0,
+        lt=1,
+        description="a cluster shorter than this share of what the sensor would show of a person "
+        "`visible_height_m` tall standing at its range (its beams' reach above and below at that range, less one gap "
+        "between beams) is no person, whatever the CNN says: a box, a chair back or a table edge at 3 m shows 0.4 m "
+        "where a person shows 1.3 m. It stays a candidate cluster (a weak one may keep a track alive) (0: off)",
+    )
+    visible_height_m: float = Field(1.5, gt=0, description="... (m)")
 
 
 class OdometryConfig(Strict):

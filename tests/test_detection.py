@@ -9,7 +9,7 @@ import torch
 from conftest import shared
 from lopf.config import LopfConfig, load_config
 from lopf.detection.classifier import Classifier
-from lopf.detection.clustering import dp_means, euclidean_clusters
+from lopf.detection.clustering import Boxes, dp_means, euclidean_clusters
 from lopf.detection.detector import Detector
 from lopf.detection.fastnet import FastLoPFNet
 from lopf.detection.features import FeatureSpec, compute_features
@@ -385,6 +385,45 @@ def test_clusters_taller_than_people_are_dropped():
                     assert (share > 0.5).sum() == with_rule
                     tall += int((top > 2.2).sum())
     assert tall >= 4 and people >= 4, (tall, people)
+
+
+def test_a_cluster_too_short_for_a_person_at_its_range_is_none():
+    """What a VLP-16 0.9 m above the floor shows of a person 1.5 m tall: 0.50 m at 1 m (its beams reach 0.27 m up
+    and down; less a 2 degree gap), 1.30 m at 3 m, 1.08 m at 12 m (the head and the feet fall between beams 0.42 m
+    apart). A cluster shorter than 0.4 of that is no person; without a ground plane nothing is short."""
+    det = Detector.from_config(LopfConfig(), front_end_only=True)
+    at = np.array([[1.0, 0.0, 0.0], [0.0, 3.0, 0.0], [-3.0, 0.0, 0.0], [12.0, 0.0, 0.0], [12.0, 0.0, 0.0]])
+    tall = np.array([0.25, 0.45, 1.2, 0.5, 0.38])  # a torso's slice; a box; a person; a far person; a far box
+    boxes = Boxes(at, np.c_[np.full(5, 0.5), np.full(5, 0.3), tall], np.zeros(5))
+    assert not det.too_short(boxes).any()  # no plane yet
+    det.ground.plane = (np.array([0.0, 0.0, 1.0]), 0.9)
+    assert det.too_short(boxes).tolist() == [False, True, False, False, True]
+    det.min_visible = 0.0
+    assert not det.too_short(boxes).any()
+
+
+def test_clusters_too_short_for_people_are_no_person_detections():
+    """In furnished rooms (fresh seeds) the rule takes boxes and chair backs the network calls people off the person
+    detections, and no person: the clusters and their scores are the same, only `is_person` changes."""
+    off = Detector.from_config(LopfConfig(classifier={"min_visible_fraction": 0.0}))
+    on = Detector.from_config(LopfConfig())
+    people = dropped_people = dropped_things = 0
+    for name in ("cluttered-3", "cluttered-4"):
+        sim = Simulation(make_scenario(name, seed=322, frames=200))
+        for i in range(0, 200, 10):
+            frame, rec = sim.frame(i)
+            a, b = on.detect(frame.points).clusters, off.detect(frame.points).clusters
+            assert np.array_equal(a.labels, b.labels) and np.array_equal(a.score, b.score)
+            assert not (a.is_person & ~b.is_person).any()
+            ids = [o["id"] for o in rec["objects"] if o["class"] == "person"]
+            lab = b.labels[b.labels >= 0]
+            inst = frame.points["instance"][b.labels >= 0]
+            share = np.bincount(lab, weights=np.isin(inst, ids), minlength=len(b)) / np.bincount(lab, minlength=len(b))
+            gone = b.is_person & ~a.is_person
+            people += int((b.is_person & (share > 0.5)).sum())
+            dropped_people += int((gone & (share > 0.5)).sum())
+            dropped_things += int((gone & (share <= 0.5)).sum())
+    assert people > 100 and dropped_people == 0 and dropped_things >= 5, (people, dropped_people, dropped_things)
 
 
 def test_features_as_the_paper_defines_them():

@@ -15,6 +15,7 @@ from lopf.detection.features import Features, compute_features
 from lopf.detection.ground import GroundPlane
 from lopf.detection.neighbours import neighbourhood
 from lopf.detection.outliers import OutlierFilter
+from lopf.sensors import get_sensor
 from lopf.types import INTENSITY_BANDS, Detection
 
 
@@ -92,6 +93,9 @@ class Detector:
         min_range_m: float = 0.4,
         max_range_m: float = 32.0,
         max_height_m: float = 2.4,
+        min_visible_fraction: float = 0.0,
+        visible_height_m: float = 1.5,
+        elevations_deg: tuple[float, ...] | None = None,
     ):
         self.classifier = classifier
         self.ground = ground or GroundPlane()
@@ -99,6 +103,14 @@ class Detector:
         self.clusterer = clusterer or Clusterer()
         self.min_range, self.max_range, self.max_height = min_range_m, max_range_m, max_height_m
         self._columns: int | None = None  # azimuth columns of the scan, found on the first frame with rings
+        self.min_visible, self.visible_height = min_visible_fraction, visible_height_m
+        # the sensor's beams (default a VLP-16's): the lowest, the highest and the usual gap between two
+        e = np.sort(np.radians(np.asarray(elevations_deg or get_sensor("vlp16").elevations_deg, dtype=float)))
+        self._beams = (
+            float(np.tan(e[0])),
+            float(np.tan(e[-1])),
+            float(np.tan(np.median(np.diff(e)))) if len(e) > 1 else 0.0,
+        )
 
     @classmethod
     def from_config(cls, cfg, classifier: Classifier | None = None, front_end_only: bool = False) -> Detector:
@@ -113,6 +125,9 @@ class Detector:
             cfg.roi.min_range_m,
             cfg.roi.max_range_m,
             cfg.roi.max_height_m,
+            cfg.classifier.min_visible_fraction,
+            cfg.classifier.visible_height_m,
+            get_sensor(cfg.source.sensor).elevations_deg,
         )
 
     def reset(self) -> None:
@@ -165,6 +180,20 @@ class Detector:
         lap("clusters")
         return Segments(p, roi, labels, boxes, retried, ground, n, height)
 
+    def too_short(self, boxes: Boxes) -> np.ndarray:
+        """(K,) clusters shorter than `min_visible_fraction` of what the sensor shows of a person
+        `visible_height_m` tall at their range: from where its lowest beam meets the body (or the ground) to where
+        its highest does (or the head), less one gap between beams (a body's top and bottom fall between beams).
+        Needs the ground plane (the sensor's height above it); none is short without one."""
+        k = len(boxes.yaw)
+        if self.min_visible <= 0 or self.ground.plane is None or k == 0:
+            return np.zeros(k, dtype=bool)
+        lo, hi, gap = self._beams
+        above = float(self.ground.plane[1])  # the sensor's height above the plane (the plane's value at the origin)
+        r = np.hypot(boxes.centroid[:, 0], boxes.centroid[:, 1])
+        seen = np.minimum(self.visible_height, above + r * hi) - np.maximum(0.0, above + r * lo) - r * gap
+        return boxes.size[:, 2] < self.min_visible * seen
+
     def detect(self, points: np.ndarray) -> DetectionOutput:
         ms: dict[str, float] = {}
         seg = self.segment(points, ms)
@@ -189,7 +218,7 @@ class Detector:
         )
         # a piece of a cluster clustered again (a person beside a wall, or the wall's own door frames and corners)
         # is no person detection: only the target's track may take it (the tracker's step 2b)
-        person = (score > self.classifier.threshold) & ~seg.retried
+        person = (score > self.classifier.threshold) & ~seg.retried & ~self.too_short(boxes)
         clusters = Clusters(
             seg.frame_labels(), boxes, centroid, cnt, feats, score, person, hist, top, profile, seg.retried
         )
