@@ -93,7 +93,7 @@ class Detector:
         min_range_m: float = 0.4,
         max_range_m: float = 32.0,
         max_height_m: float = 2.4,
-        min_visible_fraction: float = 0.0,
+        min_visible_fraction: float = 0.4,
         visible_height_m: float = 1.5,
         elevations_deg: tuple[float, ...] | None = None,
     ):
