@@ -153,14 +153,15 @@ following:
   max_forward_bearing_deg: 45.0  # no forward motion while the target is farther off
   k_distance: 1.0  # forward speed per metre of distance error (1/s)
   k_bearing: 2.0  # turn rate per radian of bearing (1/s)
-  max_speed_mps: 1.2  # speed limit
+  max_speed_mps: 1.5  # speed limit
   max_reverse_mps: 0.0  # backing away from a target that comes too close (0: never)
   max_turn_radps: 1.2  # turn-rate limit
-  max_accel_mps2: 1.0  # acceleration limit
-  max_decel_mps2: 1.0  # braking limit (a base may brake harder than it sets off; its own limit still applies)
+  max_accel_mps2: 1.5  # acceleration limit
+  max_decel_mps2: 1.5  # braking limit (a base may brake harder than it sets off; its own limit still applies)
   max_turn_accel_radps2: 3.0  # turn acceleration limit
   stale_s: 0.3  # zero command when the newest data is older than this
-  corridor_length_m: 0.8  # safety stop: non-ground points this far ahead ...
+  corridor_length_m: 0.6  # safety stop: no forward motion while non-ground points lie this far ahead (0: none) ...
+  corridor_reaction_s: 0.2  # ... and farther ones slow the robot to a speed from which it stops that short of them: what it covers in this time (a sweep and the pipeline's latency) and then braking at max_decel_mps2 ...
   corridor_width_m: 0.7  # ... in a corridor this wide ...
   corridor_z_m: [-0.7, 0.9]  # ... between these heights in the sensor frame (m) ...
   corridor_min_points: 5  # ... at least this many (noise is not an obstacle)

@@ -442,16 +442,24 @@ class FollowingConfig(Strict):
     max_forward_bearing_deg: float = Field(45.0, gt=0, description="no forward motion while the target is farther off")
     k_distance: float = Field(1.0, gt=0, description="forward speed per metre of distance error (1/s)")
     k_bearing: float = Field(2.0, gt=0, description="turn rate per radian of bearing (1/s)")
-    max_speed_mps: float = Field(1.2, ge=0, description="speed limit")
+    max_speed_mps: float = Field(1.5, ge=0, description="speed limit")
     max_reverse_mps: float = Field(0.0, ge=0, description="backing away from a target that comes too close (0: never)")
     max_turn_radps: float = Field(1.2, ge=0, description="turn-rate limit")
-    max_accel_mps2: float = Field(1.0, gt=0, description="acceleration limit")
+    max_accel_mps2: float = Field(1.5, gt=0, description="acceleration limit")
     max_decel_mps2: float = Field(
-        1.0, gt=0, description="braking limit (a base may brake harder than it sets off; its own limit still applies)"
+        1.5, gt=0, description="braking limit (a base may brake harder than it sets off; its own limit still applies)"
     )
     max_turn_accel_radps2: float = Field(3.0, gt=0, description="turn acceleration limit")
     stale_s: float = Field(0.3, gt=0, description="zero command when the newest data is older than this")
-    corridor_length_m: float = Field(0.8, ge=0, description="safety stop: non-ground points this far ahead ...")
+    corridor_length_m: float = Field(
+        0.6, ge=0, description="safety stop: no forward motion while non-ground points lie this far ahead (0: none) ..."
+    )
+    corridor_reaction_s: float = Field(
+        0.2,
+        ge=0,
+        description="... and farther ones slow the robot to a speed from which it stops that short of them: what it "
+        "covers in this time (a sweep and the pipeline's latency) and then braking at max_decel_mps2 ...",
+    )
     corridor_width_m: float = Field(0.7, gt=0, description="... in a corridor this wide ...")
     corridor_z_m: tuple[float, float] = Field(
         (-0.7, 0.9), description="... between these heights in the sensor frame (m) ..."

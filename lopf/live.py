@@ -486,7 +486,7 @@ def warm_up(cfg) -> None:
     then costs what the next ones do (no compilation, no loading on the clock; a compilation there took about a
     second, and rotations were dropped). The receiving process warms its decoder up itself."""
     from lopf.detection.detector import Detector
-    from lopf.following.controller import obstacle_in_corridor
+    from lopf.following.controller import obstacle_distance
     from lopf.points import make_points
 
     rng = np.random.default_rng(0)
@@ -497,7 +497,7 @@ def warm_up(cfg) -> None:
     xyz = np.stack([r * np.cos(el) * np.cos(az), r * np.cos(el) * np.sin(az), r * np.sin(el)], 1)
     points = make_points(xyz, intensity=rng.uniform(0, 100, len(az)).astype(np.float32), ring=ring)
     ground = Detector.from_config(cfg).detect(points).ground
-    obstacle_in_corridor(points, ground, cfg.following, np.zeros(2))
+    obstacle_distance(points, ground, cfg.following, np.zeros(2))
 
 
 class LiveRun:

@@ -11,7 +11,7 @@ import numpy as np
 
 from lopf.config import LopfConfig
 from lopf.detection.detector import Detector
-from lopf.following.controller import command, obstacle_in_corridor
+from lopf.following.controller import command, obstacle_distance
 from lopf.odometry import Odometry
 from lopf.tracking.reid import Reidentifier
 from lopf.tracking.target import TargetManager
@@ -102,9 +102,9 @@ class Follower:
         # the motion command
         t = time.perf_counter()
         tg = result.target
-        blocked = obstacle_in_corridor(frame.points, found.ground, self.cfg.following, tg.position_sensor_m)
+        ahead = obstacle_distance(frame.points, found.ground, self.cfg.following, tg.position_sensor_m)
         now = frame.stamp_ns + 100_000_000 if now_ns is None else now_ns
-        self.command = command(tg, self.command, self.cfg.following, now, frame.stamp_ns, blocked)
+        self.command = command(tg, self.command, self.cfg.following, now, frame.stamp_ns, ahead)
         result.command = self.command
         ms["control"] = (time.perf_counter() - t) * 1e3
         self._last = result

@@ -5,7 +5,7 @@ import pytest
 
 from lopf.config import load_config
 from lopf.following.closed_loop import DrivenRobot, closed_loop_sim, run_closed_loop
-from lopf.following.controller import command, obstacle_in_corridor
+from lopf.following.controller import command, corridor_reach, obstacle_distance, obstacle_in_corridor, safe_speed
 from lopf.pipeline import Follower
 from lopf.sim.suite import make_scenario
 from lopf.sim.world import Ground
@@ -82,7 +82,9 @@ def test_obstacle_in_the_corridor_stops_forward_motion():
     assert not obstacle_in_corridor(box + [0, 1.0, 0], None, CFG), "beside the corridor"
     assert not obstacle_in_corridor(box, None, CFG, target_xy=np.array([0.4, 0.0])), "the target itself"
     assert not obstacle_in_corridor(box[:3], None, CFG), "a few noise points"
-    c = command(at(3.0, 0.0), Command(0, 1.0, 0.0, CommandReason.FOLLOWING), CFG, NS // 10, NS // 10, obstacle=True)
+    ahead = obstacle_distance(box, None, CFG)
+    assert 0.3 <= ahead <= 0.5 and ahead < CFG.corridor_length_m
+    c = command(at(3.0, 0.0), Command(0, 1.0, 0.0, CommandReason.FOLLOWING), CFG, NS // 10, NS // 10, ahead)
     assert c.v_mps == 0.0 and c.reason == CommandReason.OBSTACLE
     assert c.to_json() == {
         "stamp_ns": NS // 10,
@@ -92,6 +94,59 @@ def test_obstacle_in_the_corridor_stops_forward_motion():
         "state": "tracking",
         "reason": "obstacle",
     }
+
+
+def test_an_obstacle_farther_ahead_slows_the_robot_to_a_speed_it_can_stop_from():
+    """Beyond `corridor_length_m` an obstacle caps the speed at one from which the robot, after
+    `corridor_reaction_s`, brakes to a stop that short of it; the corridor is searched as far as the stopping
+    distance at the speed limit needs."""
+    t, a, L = CFG.corridor_reaction_s, CFG.max_decel_mps2, CFG.corridor_length_m
+    for d in (0.8, 1.2, 1.6):
+        v = safe_speed(CFG, d)
+        assert 0 < v < CFG.max_speed_mps and v * t + v * v / (2 * a) == pytest.approx(d - L)
+    assert safe_speed(CFG, L - 0.01) == 0.0 and safe_speed(CFG, np.inf) == np.inf
+    reach = corridor_reach(CFG)
+    v = CFG.max_speed_mps
+    assert reach == pytest.approx(L + v * t + v * v / (2 * a)) and reach > 1.5
+    box = np.random.default_rng(1).uniform([0.0, -0.1, -0.3], [0.2, 0.1, 0.3], (30, 3))
+    assert obstacle_distance(box + [1.3, 0, 0], None, CFG) == pytest.approx(1.3, abs=0.05)
+    assert not obstacle_in_corridor(box + [1.3, 0, 0], None, CFG), "no stop at rest for an obstacle 1.3 m ahead"
+    assert obstacle_distance(box + [reach + 0.1, 0, 0], None, CFG) == np.inf, "beyond the stopping distance"
+    fast = Command(0, CFG.max_speed_mps, 0.0, CommandReason.FOLLOWING)
+    c = command(at(5.0, 0.0), fast, CFG, NS // 10, NS // 10, 1.3)
+    assert c.reason == CommandReason.OBSTACLE and c.v_mps == pytest.approx(safe_speed(CFG, 1.3))
+    # braking for it is not softened by max_decel_mps2; speeding up to the cap is limited by max_accel_mps2
+    assert CFG.max_speed_mps - c.v_mps > CFG.max_decel_mps2 * 0.1
+    slow = command(at(5.0, 0.0), Command(0, 0.0, 0.0, CommandReason.HOLDING), CFG, NS // 10, NS // 10, 1.3)
+    assert slow.v_mps == pytest.approx(CFG.max_accel_mps2 * 0.1)
+
+
+def test_the_robot_stops_short_of_an_obstacle_it_comes_upon_at_full_speed():
+    """The simulated base at the speed limit, a box 3 m ahead in the way to a target beyond it: the robot slows
+    as it nears the box and stops about `corridor_length_m` short of it (one sweep and 50 ms late, braking at its
+    own limit). Stopped only once the box is inside the corridor, as a fixed corridor would, it needs about 1 m to
+    stop from full speed and runs into the box."""
+    box = np.random.default_rng(2).uniform([0.0, -0.2, -0.3], [0.3, 0.2, 0.3], (40, 3))
+    box_x = 3.0
+
+    def drive(capped: bool) -> DrivenRobot:
+        robot = DrivenRobot(Ground(), (0.0, 0.0, 0.0))
+        robot.state[0][3] = CFG.max_speed_mps  # already at full speed
+        cmd = Command(0, CFG.max_speed_mps, 0.0, CommandReason.FOLLOWING)
+        for k in range(1, 60):
+            x = robot.xy_yaw(k * 0.1)[0]
+            ahead = obstacle_distance(box + [box_x - x, 0, 0], None, CFG)
+            if not capped and ahead >= CFG.corridor_length_m:
+                ahead = np.inf
+            cmd = command(at(8.0 - x, 0.0), cmd, CFG, k * NS // 10, k * NS // 10, ahead)
+            robot.drive(cmd, k * 0.1 + 0.05)
+        return robot
+
+    robot = drive(capped=True)
+    x, _, _ = robot.xy_yaw(6.0)
+    assert robot.speed(6.0)[0] == pytest.approx(0.0, abs=1e-6)
+    assert box_x - CFG.corridor_length_m - 0.25 < x < box_x - 0.5 * CFG.corridor_length_m
+    assert drive(capped=False).xy_yaw(6.0)[0] > box_x, "stopped inside the corridor only, it reaches the box"
 
 
 def test_unicycle_follows_commands_within_its_limits():

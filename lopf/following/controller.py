@@ -5,8 +5,9 @@ The target is kept `distance_m` ahead (dead band ±`distance_deadband_m`, while 
 away from the robot, turn rate proportional to the bearing, both limited in size and in change per second (braking
 by `max_decel_mps2`, which may exceed `max_accel_mps2`: a base brakes harder than it sets off). No forward motion
 while the target is more than `max_forward_bearing_deg` off ahead (turn to it first). A zero command, at once, when
-the target is not being tracked, when the newest data is older than `stale_s`, and no forward motion while
-non-ground points that are not the target lie in the corridor ahead. Every command carries its reason.
+the target is not being tracked, when the newest data is older than `stale_s`. Non-ground points that are not the
+target in the corridor ahead cap the forward speed at one from which the robot stops `corridor_length_m` short of
+them (`safe_speed`): none when they lie closer, and slower the nearer they are. Every command carries its reason.
 
 The robot's base is taken to be the sensor frame projected on the ground (x ahead, y left); a mount that turns
 the sensor is undone by the driver before the controller sees the target.
@@ -22,23 +23,46 @@ from lopf.types import Command, CommandReason, TargetState, TargetStatus
 FOLLOWED = (TargetStatus.TRACKING, TargetStatus.REACQUIRED)
 
 
-def obstacle_in_corridor(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy: np.ndarray | None = None) -> bool:
-    """Whether at least `corridor_min_points` non-ground points (sensor frame) lie in the corridor ahead: from
-    the sensor to `corridor_length_m` ahead, `corridor_width_m` wide, between the corridor's heights, and not
-    within `target_clearance_m` of the target. `xyz`: (N, 3), or a point array (its x, y, z fields)."""
-    if cfg.corridor_length_m <= 0 or len(xyz) == 0:
-        return False
+def corridor_reach(cfg) -> float:
+    """How far ahead the safety corridor is searched: `corridor_length_m` plus the stopping distance at the
+    speed limit (0: no corridor)."""
+    if cfg.corridor_length_m <= 0:
+        return 0.0
+    v = cfg.max_speed_mps
+    return float(cfg.corridor_length_m + v * cfg.corridor_reaction_s + v * v / (2 * cfg.max_decel_mps2))
+
+
+def safe_speed(cfg, obstacle_m: float) -> float:
+    """The highest forward speed from which the robot stops `corridor_length_m` short of an obstacle `obstacle_m`
+    ahead: what it covers in `corridor_reaction_s` and then braking at `max_decel_mps2` fits the distance left."""
+    free = obstacle_m - cfg.corridor_length_m
+    if not np.isfinite(free):
+        return np.inf
+    if free <= 0:
+        return 0.0
+    a, t = cfg.max_decel_mps2, cfg.corridor_reaction_s
+    return float(a * (np.sqrt(t * t + 2 * free / a) - t))
+
+
+def obstacle_distance(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy: np.ndarray | None = None) -> float:
+    """How far ahead (x, sensor frame) the nearest obstacle in the safety corridor lies: where the corridor,
+    `corridor_width_m` wide, between its heights and out to `corridor_reach`, holds `corridor_min_points` non-ground
+    points that are not within `target_clearance_m` of the target (inf: it does not). `xyz`: (N, 3), or a point array
+    (its x, y, z fields)."""
+    reach = corridor_reach(cfg)
+    if reach <= 0 or len(xyz) == 0:
+        return np.inf
     x, y, z = (xyz[f] for f in "xyz") if xyz.dtype.names else (xyz[:, 0], xyz[:, 1], xyz[:, 2])
     if ground is not None and len(ground) != len(x):
         raise ValueError(f"corridor check: {len(ground)} ground flags for {len(x)} points")
     no_ground = np.zeros(0, dtype=bool)
     target = (np.inf, np.inf) if target_xy is None else (float(target_xy[0]), float(target_xy[1]))
-    count = _count_in_corridor(
+    ahead = _in_corridor(
         x,
         y,
         z,
         no_ground if ground is None else np.asarray(ground, dtype=bool),
-        float(cfg.corridor_length_m),
+        reach,
         float(cfg.corridor_width_m) / 2,
         float(cfg.corridor_z_m[0]),
         float(cfg.corridor_z_m[1]),
@@ -46,20 +70,32 @@ def obstacle_in_corridor(xyz: np.ndarray, ground: np.ndarray | None, cfg, target
         target[1],
         float(cfg.target_clearance_m),
     )
-    return count >= cfg.corridor_min_points
+    k = cfg.corridor_min_points
+    if len(ahead) < k:
+        return np.inf
+    return float(np.partition(ahead, k - 1)[k - 1])
+
+
+def obstacle_in_corridor(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy: np.ndarray | None = None) -> bool:
+    """Whether an obstacle lies within `corridor_length_m` ahead (`obstacle_distance`): the robot may not move
+    forward even from rest."""
+    return obstacle_distance(xyz, ground, cfg, target_xy) < cfg.corridor_length_m
 
 
 @njit(cache=True)
-def _count_in_corridor(x, y, z, ground, length, half_width, z_lo, z_hi, tx, ty, clearance):
-    """Points in the corridor that are not ground (ground empty: none is) nor within clearance of (tx, ty)."""
+def _in_corridor(x, y, z, ground, length, half_width, z_lo, z_hi, tx, ty, clearance):
+    """How far ahead each point in the corridor lies that is not ground (ground empty: none is) nor within
+    clearance of (tx, ty)."""
+    out = np.empty(len(x))
     count = 0
     for i in range(len(x)):
         if len(ground) and ground[i]:
             continue
         if 0.05 < x[i] < length and abs(y[i]) < half_width and z_lo < z[i] < z_hi:
             if np.hypot(x[i] - tx, y[i] - ty) > clearance:
+                out[count] = x[i]
                 count += 1
-    return count
+    return out[:count]
 
 
 def command(
@@ -68,9 +104,10 @@ def command(
     cfg,
     now_ns: int,
     data_ns: int,
-    obstacle: bool = False,
+    obstacle_m: float = np.inf,
 ) -> Command:
-    """The command at `now_ns` for a target state computed from data of `data_ns`."""
+    """The command at `now_ns` for a target state computed from data of `data_ns`, with the nearest obstacle in the
+    corridor `obstacle_m` ahead (`obstacle_distance`)."""
     tid, state = target.target_id, target.status.value
 
     def stop(reason: CommandReason) -> Command:
@@ -94,15 +131,16 @@ def command(
     v = float(np.clip(v, -cfg.max_reverse_mps, cfg.max_speed_mps))
     w = float(np.clip(w, -cfg.max_turn_radps, cfg.max_turn_radps))
     reason = CommandReason.FOLLOWING
-    if obstacle and v > 0:
-        v, reason = 0.0, CommandReason.OBSTACLE
-    # acceleration limits from the previous command (the first starts from rest one frame before; a stop for an
+    cap = safe_speed(cfg, obstacle_m)
+    if v > cap:
+        v, reason = cap, CommandReason.OBSTACLE
+    # acceleration limits from the previous command (the first starts from rest one frame before; slowing for an
     # obstacle is not softened)
     if prev is None:
         prev = Command(now_ns - 100_000_000, 0.0, 0.0, CommandReason.HOLDING)
     dt = float(np.clip((now_ns - prev.stamp_ns) * 1e-9, 0.0, 1.0))
-    if reason != CommandReason.OBSTACLE:
-        v = float(np.clip(v, *speed_window(prev.v_mps, cfg.max_accel_mps2 * dt, cfg.max_decel_mps2 * dt)))
+    lo, hi = speed_window(prev.v_mps, cfg.max_accel_mps2 * dt, cfg.max_decel_mps2 * dt)
+    v = min(v, hi) if reason == CommandReason.OBSTACLE else float(np.clip(v, lo, hi))
     dw = cfg.max_turn_accel_radps2 * dt
     w = float(np.clip(w, prev.w_radps - dw, prev.w_radps + dw))
     if reason == CommandReason.FOLLOWING and abs(v) < 1e-6 and abs(w) < 1e-6:
