@@ -5,7 +5,7 @@ import pytest
 
 from lopf.config import load_config
 from lopf.following.closed_loop import DrivenRobot, closed_loop_sim, run_closed_loop
-from lopf.following.controller import command, corridor_reach, obstacle_distance, obstacle_in_corridor, safe_speed
+from lopf.following.controller import command, corridor_reach, obstacle_distance, safe_speed
 from lopf.pipeline import Follower
 from lopf.sim.suite import make_scenario
 from lopf.sim.world import Ground
@@ -17,6 +17,11 @@ NS = 1_000_000_000
 
 def at(x, y, status=TargetStatus.TRACKING, v=(0.0, 0.0)) -> TargetState:
     return TargetState(status, 1, np.array([x, y, 0.0]), np.array([x, y, 0.0]), np.array(v))
+
+
+def blocks(xyz, ground=None, target_xy=None) -> bool:
+    """Whether the corridor holds an obstacle within `corridor_length_m`: no forward motion even from rest."""
+    return obstacle_distance(xyz, ground, CFG, target_xy) < CFG.corridor_length_m
 
 
 def moving(prev: Command) -> Command:
@@ -77,11 +82,11 @@ def test_zero_at_once_when_lost_or_stale(target, now, reason):
 
 def test_obstacle_in_the_corridor_stops_forward_motion():
     box = np.random.default_rng(0).uniform([0.3, -0.1, -0.3], [0.5, 0.1, 0.3], (30, 3))
-    assert obstacle_in_corridor(box, None, CFG)
-    assert not obstacle_in_corridor(box, np.ones(len(box), bool), CFG), "ground points are no obstacle"
-    assert not obstacle_in_corridor(box + [0, 1.0, 0], None, CFG), "beside the corridor"
-    assert not obstacle_in_corridor(box, None, CFG, target_xy=np.array([0.4, 0.0])), "the target itself"
-    assert not obstacle_in_corridor(box[:3], None, CFG), "a few noise points"
+    assert blocks(box)
+    assert not blocks(box, np.ones(len(box), bool)), "ground points are no obstacle"
+    assert not blocks(box + [0, 1.0, 0]), "beside the corridor"
+    assert not blocks(box, target_xy=np.array([0.4, 0.0])), "the target itself"
+    assert not blocks(box[:3]), "a few noise points"
     ahead = obstacle_distance(box, None, CFG)
     assert 0.3 <= ahead <= 0.5 and ahead < CFG.corridor_length_m
     c = command(at(3.0, 0.0), Command(0, 1.0, 0.0, CommandReason.FOLLOWING), CFG, NS // 10, NS // 10, ahead)
@@ -110,7 +115,7 @@ def test_an_obstacle_farther_ahead_slows_the_robot_to_a_speed_it_can_stop_from()
     assert reach == pytest.approx(L + v * t + v * v / (2 * a)) and reach > 1.5
     box = np.random.default_rng(1).uniform([0.0, -0.1, -0.3], [0.2, 0.1, 0.3], (30, 3))
     assert obstacle_distance(box + [1.3, 0, 0], None, CFG) == pytest.approx(1.3, abs=0.05)
-    assert not obstacle_in_corridor(box + [1.3, 0, 0], None, CFG), "no stop at rest for an obstacle 1.3 m ahead"
+    assert not blocks(box + [1.3, 0, 0]), "no stop at rest for an obstacle 1.3 m ahead"
     assert obstacle_distance(box + [reach + 0.1, 0, 0], None, CFG) == np.inf, "beyond the stopping distance"
     fast = Command(0, CFG.max_speed_mps, 0.0, CommandReason.FOLLOWING)
     c = command(at(5.0, 0.0), fast, CFG, NS // 10, NS // 10, 1.3)

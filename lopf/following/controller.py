@@ -76,12 +76,6 @@ def obstacle_distance(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy
     return float(np.partition(ahead, k - 1)[k - 1])
 
 
-def obstacle_in_corridor(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy: np.ndarray | None = None) -> bool:
-    """Whether an obstacle lies within `corridor_length_m` ahead (`obstacle_distance`): the robot may not move
-    forward even from rest."""
-    return obstacle_distance(xyz, ground, cfg, target_xy) < cfg.corridor_length_m
-
-
 @njit(cache=True)
 def _in_corridor(x, y, z, ground, length, half_width, z_lo, z_hi, tx, ty, clearance):
     """How far ahead each point in the corridor lies that is not ground (ground empty: none is) nor within
