@@ -154,7 +154,7 @@ following:
   k_distance: 1.0  # forward speed per metre of distance error (1/s)
   k_bearing: 2.0  # turn rate per radian of bearing (1/s)
   max_speed_mps: 1.5  # speed limit
-  max_reverse_mps: 0.0  # backing away from a target that comes too close (0: never)
+  max_reverse_mps: 0.0  # backing away from a target that comes too close, while it is within max_forward_bearing_deg of ahead; the safety corridor behind caps it as the one ahead caps the forward speed (0: never)
   max_turn_radps: 1.2  # turn-rate limit
   max_accel_mps2: 1.5  # acceleration limit
   max_decel_mps2: 1.5  # braking limit (a base may brake harder than it sets off; its own limit still applies)

@@ -443,7 +443,12 @@ class FollowingConfig(Strict):
     k_distance: float = Field(1.0, gt=0, description="forward speed per metre of distance error (1/s)")
     k_bearing: float = Field(2.0, gt=0, description="turn rate per radian of bearing (1/s)")
     max_speed_mps: float = Field(1.5, ge=0, description="speed limit")
-    max_reverse_mps: float = Field(0.0, ge=0, description="backing away from a target that comes too close (0: never)")
+    max_reverse_mps: float = Field(
+        0.0,
+        ge=0,
+        description="backing away from a target that comes too close, while it is within max_forward_bearing_deg of "
+        "ahead; the safety corridor behind caps it as the one ahead caps the forward speed (0: never)",
+    )
     max_turn_radps: float = Field(1.2, ge=0, description="turn-rate limit")
     max_accel_mps2: float = Field(1.5, gt=0, description="acceleration limit")
     max_decel_mps2: float = Field(

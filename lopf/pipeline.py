@@ -102,9 +102,11 @@ class Follower:
         # the motion command
         t = time.perf_counter()
         tg = result.target
-        ahead = obstacle_distance(frame.points, found.ground, self.cfg.following, tg.position_sensor_m)
+        fc = self.cfg.following
+        ahead = obstacle_distance(frame.points, found.ground, fc, tg.position_sensor_m)
+        behind = np.inf if fc.max_reverse_mps <= 0 else obstacle_distance(frame.points, found.ground, fc, None, True)
         now = frame.stamp_ns + 100_000_000 if now_ns is None else now_ns
-        self.command = command(tg, self.command, self.cfg.following, now, frame.stamp_ns, ahead)
+        self.command = command(tg, self.command, fc, now, frame.stamp_ns, ahead, behind)
         result.command = self.command
         ms["control"] = (time.perf_counter() - t) * 1e3
         self._last = result

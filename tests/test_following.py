@@ -154,6 +154,46 @@ def test_the_robot_stops_short_of_an_obstacle_it_comes_upon_at_full_speed():
     assert drive(capped=False).xy_yaw(6.0)[0] > box_x, "stopped inside the corridor only, it reaches the box"
 
 
+def test_it_backs_away_from_a_target_too_close_only_ahead_and_not_into_what_is_behind():
+    """With `max_reverse_mps` the robot backs away from a target nearer than the dead band, at that speed at most and
+    from rest by `max_accel_mps2`; not while the target is off to a side (backing away brings it no farther); and an
+    obstacle behind caps the backing speed as one ahead caps the forward speed."""
+    cfg = load_config(None, {"following": {"max_reverse_mps": 0.3}}).following
+    rest = Command(0, 0.0, 0.0, CommandReason.HOLDING)
+    c = command(at(1.0, 0.0), rest, cfg, NS // 10, NS // 10)
+    assert c.reason == CommandReason.FOLLOWING and c.v_mps == pytest.approx(-cfg.max_accel_mps2 * 0.1)
+    back = Command(0, -0.3, 0.0, CommandReason.FOLLOWING)
+    assert command(at(1.0, 0.0), back, cfg, NS // 10, NS // 10).v_mps == pytest.approx(-0.3)
+    assert command(at(0.6, 0.8), rest, cfg, NS // 10, NS // 10).v_mps == 0.0, "the target beside: turn, no backing"
+    assert command(at(1.0, 0.0), rest, CFG, NS // 10, NS // 10).v_mps == 0.0, "max_reverse_mps 0: never backs away"
+    box = np.random.default_rng(3).uniform([-0.2, -0.1, -0.3], [0.0, 0.1, 0.3], (30, 3))
+    assert obstacle_distance(box - [0.5, 0, 0], None, cfg, behind=True) == pytest.approx(0.5, abs=0.05)
+    assert obstacle_distance(box - [0.5, 0, 0], None, cfg) == np.inf, "what is behind is not ahead"
+    assert obstacle_distance(box + [1.0, 0, 0], None, cfg, behind=True) == np.inf, "nor the other way round"
+    near = command(at(1.0, 0.0), back, cfg, NS // 10, NS // 10, behind_m=0.5)
+    assert near.v_mps == 0.0 and near.reason == CommandReason.OBSTACLE
+    d = 0.62  # the cap is lower than max_reverse_mps here: backing slows at once, unsoftened
+    slowed = command(at(1.0, 0.0), back, cfg, NS // 10, NS // 10, behind_m=d)
+    assert slowed.reason == CommandReason.OBSTACLE and slowed.v_mps == pytest.approx(-safe_speed(cfg, d))
+    assert 0 < safe_speed(cfg, d) < 0.3 - cfg.max_decel_mps2 * 0.1
+
+    # the simulated base: a target standing 0.6 m ahead, a box 1 m behind: it backs off, and stops short of the box
+    def drive(box_behind: bool) -> DrivenRobot:
+        robot, cmd = DrivenRobot(Ground(), (0.0, 0.0, 0.0)), rest
+        for k in range(1, 60):
+            x = robot.xy_yaw(k * 0.1)[0]
+            behind = obstacle_distance(box - [1.0 + x, 0, 0], None, cfg, behind=True) if box_behind else np.inf
+            cmd = command(at(0.6 - x, 0.0), cmd, cfg, k * NS // 10, k * NS // 10, behind_m=behind)
+            robot.drive(cmd, k * 0.1 + 0.05)
+        return robot
+
+    robot = drive(box_behind=True)
+    x = robot.xy_yaw(6.0)[0]
+    assert robot.speed(6.0)[0] == pytest.approx(0.0, abs=1e-6)
+    assert -(1.0 - 0.5 * cfg.corridor_length_m) < x < -(1.0 - cfg.corridor_length_m - 0.15)
+    assert drive(box_behind=False).xy_yaw(6.0)[0] < -0.6, "without the box it backs off to the dead band"
+
+
 def test_unicycle_follows_commands_within_its_limits():
     robot = DrivenRobot(Ground(), (0.0, 0.0, 0.0))
     robot.drive(Command(0, 1.0, 0.0, CommandReason.FOLLOWING), 0.0)

@@ -7,7 +7,10 @@ by `max_decel_mps2`, which may exceed `max_accel_mps2`: a base brakes harder tha
 while the target is more than `max_forward_bearing_deg` off ahead (turn to it first). A zero command, at once, when
 the target is not being tracked, when the newest data is older than `stale_s`. Non-ground points that are not the
 target in the corridor ahead cap the forward speed at one from which the robot stops `corridor_length_m` short of
-them (`safe_speed`): none when they lie closer, and slower the nearer they are. Every command carries its reason.
+them (`safe_speed`): none when they lie closer, and slower the nearer they are. A robot allowed to back away from a
+target that comes too close (`max_reverse_mps`) does so only while the target is within `max_forward_bearing_deg`
+of ahead (backing away from someone beside it brings it no farther), and the same corridor behind it caps the
+backing speed. Every command carries its reason.
 
 The robot's base is taken to be the sensor frame projected on the ground (x ahead, y left); a mount that turns
 the sensor is undone by the driver before the controller sees the target.
@@ -44,11 +47,13 @@ def safe_speed(cfg, obstacle_m: float) -> float:
     return float(a * (np.sqrt(t * t + 2 * free / a) - t))
 
 
-def obstacle_distance(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy: np.ndarray | None = None) -> float:
-    """How far ahead (x, sensor frame) the nearest obstacle in the safety corridor lies: where the corridor,
-    `corridor_width_m` wide, between its heights and out to `corridor_reach`, holds `corridor_min_points` non-ground
-    points that are not within `target_clearance_m` of the target (inf: it does not). `xyz`: (N, 3), or a point array
-    (its x, y, z fields)."""
+def obstacle_distance(
+    xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy: np.ndarray | None = None, behind: bool = False
+) -> float:
+    """How far ahead (x, sensor frame; `behind`: how far behind, -x) the nearest obstacle in the safety corridor
+    lies: where the corridor, `corridor_width_m` wide, between its heights and out to `corridor_reach`, holds
+    `corridor_min_points` non-ground points that are not within `target_clearance_m` of the target (inf: it does
+    not). `xyz`: (N, 3), or a point array (its x, y, z fields)."""
     reach = corridor_reach(cfg)
     if reach <= 0 or len(xyz) == 0:
         return np.inf
@@ -58,7 +63,7 @@ def obstacle_distance(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy
     no_ground = np.zeros(0, dtype=bool)
     target = (np.inf, np.inf) if target_xy is None else (float(target_xy[0]), float(target_xy[1]))
     ahead = _in_corridor(
-        x,
+        -x if behind else x,
         y,
         z,
         no_ground if ground is None else np.asarray(ground, dtype=bool),
@@ -66,7 +71,7 @@ def obstacle_distance(xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy
         float(cfg.corridor_width_m) / 2,
         float(cfg.corridor_z_m[0]),
         float(cfg.corridor_z_m[1]),
-        target[0],
+        -target[0] if behind else target[0],
         target[1],
         float(cfg.target_clearance_m),
     )
@@ -99,9 +104,10 @@ def command(
     now_ns: int,
     data_ns: int,
     obstacle_m: float = np.inf,
+    behind_m: float = np.inf,
 ) -> Command:
     """The command at `now_ns` for a target state computed from data of `data_ns`, with the nearest obstacle in the
-    corridor `obstacle_m` ahead (`obstacle_distance`)."""
+    corridor `obstacle_m` ahead and `behind_m` behind (`obstacle_distance`)."""
     tid, state = target.target_id, target.status.value
 
     def stop(reason: CommandReason) -> Command:
@@ -121,20 +127,23 @@ def command(
     away = 0.0 if vel is None or dist < 1e-6 else float(vel[0] * x + vel[1] * y) / dist
     v = 0.0 if abs(err) <= cfg.distance_deadband_m and abs(away) < 0.2 else cfg.k_distance * err + max(away, 0.0)
     if abs(bearing) > np.radians(cfg.max_forward_bearing_deg):
-        v = min(v, 0.0)
+        v = 0.0
     v = float(np.clip(v, -cfg.max_reverse_mps, cfg.max_speed_mps))
     w = float(np.clip(w, -cfg.max_turn_radps, cfg.max_turn_radps))
     reason = CommandReason.FOLLOWING
-    cap = safe_speed(cfg, obstacle_m)
-    if v > cap:
-        v, reason = cap, CommandReason.OBSTACLE
+    ahead, back = safe_speed(cfg, obstacle_m), safe_speed(cfg, behind_m)
+    if v > ahead or v < -back:
+        v, reason = float(np.clip(v, -back, ahead)), CommandReason.OBSTACLE
     # acceleration limits from the previous command (the first starts from rest one frame before; slowing for an
     # obstacle is not softened)
     if prev is None:
         prev = Command(now_ns - 100_000_000, 0.0, 0.0, CommandReason.HOLDING)
     dt = float(np.clip((now_ns - prev.stamp_ns) * 1e-9, 0.0, 1.0))
     lo, hi = speed_window(prev.v_mps, cfg.max_accel_mps2 * dt, cfg.max_decel_mps2 * dt)
-    v = min(v, hi) if reason == CommandReason.OBSTACLE else float(np.clip(v, lo, hi))
+    if reason != CommandReason.OBSTACLE:
+        v = float(np.clip(v, lo, hi))
+    else:  # towards zero at once, away from it by max_accel_mps2 only
+        v = min(v, hi) if v > 0 or (v == 0 and prev.v_mps >= 0) else max(v, lo)
     dw = cfg.max_turn_accel_radps2 * dt
     w = float(np.clip(w, prev.w_radps - dw, prev.w_radps + dw))
     if reason == CommandReason.FOLLOWING and abs(v) < 1e-6 and abs(w) < 1e-6:
