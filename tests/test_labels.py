@@ -32,6 +32,47 @@ def test_kitti_labels_move_to_the_lidar_frame():
     assert all(cls != "dontcare" for v in inside.values() for cls, _ in v)
 
 
+def test_kitti_labels_hold_only_where_the_camera_sees():
+    """KITTI labels what its left colour camera sees, less its DontCare regions: the labelled people are in view,
+    the scan behind and beside the car is not, nor is a point that projects into a DontCare box (000005 has
+    four). The detection metrics leave clusters out of view uncounted: fewer detections, the same people found."""
+    from lopf.config import LopfConfig
+    from lopf.detection.detector import Detector
+    from lopf.eval.detection import DetectionMetrics
+
+    root = shared("kitti-object-openpcdet-pr653/training")
+    src = open_source(root / "velodyne")
+    labels = read_labels(root, names_of(src))
+    frames = list(src)
+    for frame in frames:
+        lf = labels.get(frame.index)
+        xyz = frame.xyz.astype(np.float64)
+        seen = lf.in_view(xyz)
+        assert not seen[xyz[:, 0] < 0].any(), "behind the car"
+        assert 0.1 < seen.mean() < 0.5, "the camera sees about 90 degrees of the 360"
+        for box in lf.objects:
+            inside = box.contains(xyz)
+            assert seen[inside].mean() > 0.9, f"{frame.name}: a labelled {box.cls} out of view"
+    view = labels.get(2).view  # frame 000005
+    assert len(view.dont_care_px) == 4
+    left, top, right, bottom = view.dont_care_px[0]
+    pixel = 20.0 * np.array([(left + right) / 2, (top + bottom) / 2, 1.0])  # 20 m deep in the camera
+    point = np.linalg.solve(view.velo_to_image[:, :3], pixel - view.velo_to_image[:, 3])
+    assert point[0] > 15 and not view.contains(point[None])[0]
+    assert view.contains((point + [0.0, 6.0, 0.0])[None])[0], "beside the DontCare box, in view"
+
+    detector = Detector.from_config(LopfConfig())
+    kept, everywhere = DetectionMetrics(), DetectionMetrics()
+    for frame in frames:
+        out = detector.detect(frame.points)
+        lf = labels.get(frame.index)
+        kept.add(frame.xyz, out.clusters, lf)
+        everywhere.add(frame.xyz, out.clusters, type(lf)(lf.frame, lf.objects))
+    a, b = kept.summary(), everywhere.summary()
+    assert a["detections"] < b["detections"] and a["clusters"] < b["clusters"]
+    assert a["people"] == b["people"] == 2 and a["recall"] == b["recall"]
+
+
 def test_nuscenes_boxes_json_counts_match_num_lidar_pts():
     folder = shared("nuscenes-mini-frame-mmdet3d")
     src = open_source(folder)

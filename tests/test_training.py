@@ -155,6 +155,16 @@ def test_real_frames_are_labelled_by_their_boxes():
     people = (cs.y == 1) & ~cs.augmented
     assert people.sum() >= 1 and np.all(cs.range_m[people] == pytest.approx(8.9, abs=1.0))
     assert ((cs.y == 1) & cs.augmented).sum() == people.sum()  # their augmented copies are labelled too
+    # what the camera does not see is unlabelled, not empty of people: no negatives from there
+    lf = labels.get(0)
+    seen = frame_clusters(detector, thin, lf.objects, group=0, in_view=lf.in_view)
+
+    def centres(c: ClusterSet, which) -> np.ndarray:
+        return np.array([c.points[c.offsets[i] : c.offsets[i + 1]].mean(axis=0) for i in np.flatnonzero(which)])
+
+    assert 0 < len(seen) < (~cs.augmented).sum() and (seen.y == 1).sum() == people.sum()
+    assert lf.in_view(centres(seen, np.ones(len(seen), bool))).all()
+    assert not lf.in_view(centres(cs, ~cs.augmented)).all()
 
 
 def test_training_config_is_strict(tmp_path: Path):

@@ -291,9 +291,11 @@ def frame_clusters(
     augmenter: Augmenter | None = None,
     copies: int = 0,
     piece_ratio: float = 0.0,
+    in_view=None,
 ) -> ClusterSet:
     """The labelled clusters of one frame (and `copies` augmented copies of each); `piece_ratio`: see
-    cluster_labels_by_instance."""
+    cluster_labels_by_instance. `in_view` (points (N, 3) -> (N,) bool; LabelFrame.in_view): where the labels hold;
+    a cluster whose centre lies elsewhere is no negative, and is left out, unless it is a person."""
     seg = detector.segment(points)
     k = len(seg.boxes.yaw)
     if k == 0:
@@ -308,8 +310,11 @@ def frame_clusters(
     inten = points["intensity"][seg.index] if "intensity" in points.dtype.names else np.zeros(len(seg.index))
     has_ring = "ring" in points.dtype.names
     beam = points["ring"][seg.index].astype(np.int16) if has_ring else np.full(len(seg.index), -1, np.int16)
+    keep = np.ones(k, bool) if in_view is None else (in_view(seg.boxes.centroid) | (np.asarray(y) > 0))
+    if not keep.any():
+        return empty()
     clouds, values, rings, ys, kinds, aug = [], [], [], [], [], []
-    for c in range(k):
+    for c in np.flatnonzero(keep):
         members = order[starts[c] : starts[c + 1]]
         pts, val, rg = seg.xyz[members], inten[members].astype(np.float32), beam[members]
         clouds.append(pts)

@@ -5,7 +5,8 @@
 - PPV: person detections that are person clusters / all person detections.
 - recall: labelled people with at least `min_points` points in range, found by a person detection / all such.
 - P_LCAS: detections whose box overlaps a person box / all detections; e: mean centroid distance of those (m).
-Also the per-frame averages of Table V: candidate clusters and people detected.
+Also the per-frame averages of Table V: candidate clusters and people detected. Where labels hold only in part
+of the scan (KITTI's: what its camera sees), clusters elsewhere count in none of these.
 """
 
 from __future__ import annotations
@@ -91,12 +92,13 @@ class DetectionMetrics:
             owner = np.where((hits * 2 > counts) & (owner < 0), j, owner)
         truth = owner >= 0
         r = np.hypot(clusters.centroid[:, 0], clusters.centroid[:, 1])
-        for i in range(k):
+        seen = label.in_view(clusters.centroid) | truth  # where the labels do not hold, a cluster is not counted
+        for i in np.flatnonzero(seen):
             for c in self._band(r[i]):
                 c.clusters += 1
                 c.correct += int(truth[i] == clusters.is_person[i])
         found = set()
-        for i in np.flatnonzero(clusters.is_person):
+        for i in np.flatnonzero(clusters.is_person & seen):
             if truth[i]:
                 found.add(int(owner[i]))
             hit = [

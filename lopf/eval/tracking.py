@@ -114,6 +114,9 @@ class TrackingMetrics:
         # all people: CLEAR-MOT and IDF1
         gt_ids = [b.id for b in visible]
         hyp = [t for t in r.tracks if t.state == TrackState.CONFIRMED]
+        if hyp and truth.view is not None:  # tracks where the labels do not hold are neither right nor wrong
+            at = np.array([(inv @ np.r_[t.position_m, 1.0])[:3] for t in hyp])
+            hyp = [t for t, ok in zip(hyp, truth.in_view(at), strict=True) if ok]
         hyp_ids = [t.track_id for t in hyp]
         if gt_ids and hyp:
             g = np.array([b.center_m[:2] for b in visible])

@@ -51,11 +51,42 @@ class LabelBox:
 
 
 @dataclass
+class CameraView:
+    """The part of a scan that a camera-labelled set labels: KITTI labels the objects its left colour camera sees,
+    leaving out regions of the image marked DontCare, so whatever the LiDAR sees elsewhere (behind and beside the
+    car) is unlabelled, not absent. A point is in view when it lies in front of the camera and projects into the
+    image (its width taken as twice the principal point's column: the calibration does not give the image's size,
+    and KITTI's images are centred on it within 1-2%), and not into a DontCare box."""
+
+    velo_to_image: np.ndarray  # (3, 4): sensor-frame points to homogeneous pixels
+    width_px: float
+    dont_care_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))  # (K, 4) left, top, right, bottom
+
+    def contains(self, xyz: np.ndarray) -> np.ndarray:
+        """(N,) whether each point (N, 3) is in view."""
+        xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+        h = np.c_[xyz, np.ones(len(xyz))] @ self.velo_to_image.T
+        ahead = h[:, 2] > 0.1
+        z = np.where(ahead, h[:, 2], 1.0)
+        u, v = h[:, 0] / z, h[:, 1] / z
+        out = ahead & (u >= 0) & (u < self.width_px)
+        for left, top, right, bottom in self.dont_care_px:
+            out &= ~((u >= left) & (u <= right) & (v >= top) & (v <= bottom))
+        return out
+
+
+@dataclass
 class LabelFrame:
     frame: int
     objects: list[LabelBox] = field(default_factory=list)
     stamp_ns: int | None = None
     sensor_pose: np.ndarray | None = None  # T_world_sensor
+    view: CameraView | None = None  # where the labels hold (None: everywhere the sensor sees)
+
+    def in_view(self, xyz: np.ndarray) -> np.ndarray:
+        """(N,) whether each point (N, 3) lies where the labels hold: a detection elsewhere is neither right nor
+        wrong."""
+        return np.ones(len(xyz), dtype=bool) if self.view is None else self.view.contains(xyz)
 
 
 @dataclass
@@ -271,7 +302,7 @@ def _read_kitti(path: Path, frame_names: list[str]) -> Labels:
         if w[0] == "DontCare":
             return None
         h, wd, l, x, y, z, ry = (float(v) for v in w[8:15])
-        cam_to_velo = _kitti_cam_to_velo(calib_dir / f.name)
+        cam_to_velo = np.linalg.inv(_kitti_calib(calib_dir / f.name)[0])
         bottom = np.array([x, y - h / 2, z, 1.0])  # camera y points down: lift to the box centre
         center = (cam_to_velo @ bottom)[:3]
         return LabelBox(
@@ -282,12 +313,25 @@ def _read_kitti(path: Path, frame_names: list[str]) -> Labels:
             raw_class=w[0],
         )
 
-    return _per_frame_txt(label_dir, frame_names, parse, "kitti")
+    labels = _per_frame_txt(label_dir, frame_names, parse, "kitti")
+    for i, f in _match(sorted(label_dir.glob("*.txt")), frame_names)[0]:
+        velo_to_cam, p2 = _kitti_calib(calib_dir / f.name)
+        dont_care = []
+        for lineno, line in enumerate(f.read_text(errors="replace").splitlines(), 1):
+            if line.split()[:1] == ["DontCare"]:
+                try:
+                    dont_care.append([float(v) for v in line.split()[4:8]])
+                    assert len(dont_care[-1]) == 4
+                except (ValueError, AssertionError):
+                    raise LabelError(f"{f}: line {lineno}: a DontCare label without its image box") from None
+        labels.frames[i].view = CameraView(p2 @ velo_to_cam, 2 * float(p2[0, 2]), np.array(dont_care).reshape(-1, 4))
+    return labels
 
 
 @lru_cache(maxsize=64)
-def _kitti_cam_to_velo(calib: Path) -> np.ndarray:
-    """4×4 transform from KITTI's rectified camera frame to the Velodyne frame."""
+def _kitti_calib(calib: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(4×4 transform from the Velodyne frame to KITTI's rectified camera frame, 3×4 projection P2 of the left
+    colour camera's image, whose labels these are)."""
     if not calib.is_file():
         raise LabelError(f"{calib}: missing KITTI calibration for this label file")
     values = {}
@@ -300,6 +344,7 @@ def _kitti_cam_to_velo(calib: Path) -> np.ndarray:
         r0[:3, :3] = values["R0_rect"].reshape(3, 3)
         tr = np.eye(4)
         tr[:3, :4] = values["Tr_velo_to_cam"].reshape(3, 4)
+        p2 = values["P2"].reshape(3, 4)
     except (KeyError, ValueError) as err:
-        raise LabelError(f"{calib}: KITTI calibration lacks R0_rect or Tr_velo_to_cam ({err})") from None
-    return np.linalg.inv(r0 @ tr)
+        raise LabelError(f"{calib}: KITTI calibration lacks R0_rect, Tr_velo_to_cam or P2 ({err})") from None
+    return r0 @ tr, p2
