@@ -52,6 +52,22 @@ def test_ground_plane_with_a_prior():
     assert fresh.fit(wall) is None
 
 
+def test_a_reset_detector_repeats_a_fresh_one():
+    """`reset` starts a new recording: its frames give what a new detector gives, whatever came before (the
+    ground's random hypotheses start over too)."""
+    frames = [sim_frame("cluttered-3", 1, i)[0].points for i in (0, 3)]
+    used = Detector.from_config(LopfConfig())
+    for p in frames:
+        used.detect(p)
+    used.reset()
+    fresh = Detector.from_config(LopfConfig())
+    for p in frames:
+        a, b = used.detect(p), fresh.detect(p)
+        np.testing.assert_array_equal(a.ground, b.ground)
+        np.testing.assert_array_equal(a.clusters.labels, b.clusters.labels)
+        np.testing.assert_array_equal(a.clusters.score, b.clusters.score)
+
+
 @pytest.mark.parametrize(
     "name,seed",
     [("room-single", 1), ("room-single", 2), ("corridor-range", 2), ("leave-reenter", 1), ("cluttered-3", 1)],

@@ -49,6 +49,7 @@ class GroundPlane:
         self.prior_band_m, self.min_nz = prior_band_m, float(np.cos(np.radians(max_tilt_deg)))
         self.below_m, self.below_weight, self.low_share = below_m, below_weight, low_share
         self.cell_m, self.flat_m = cell_m, flat_m
+        self.seed = seed
         self.rng = np.random.default_rng(seed)
         self.plane: tuple[np.ndarray, float] | None = None
 
@@ -57,7 +58,10 @@ class GroundPlane:
         return cls(**cfg.model_dump())
 
     def reset(self) -> None:
+        """Forget the prior, and draw the same hypotheses as a new plane would: a recording gives the same planes
+        whatever came before it."""
         self.plane = None
+        self.rng = np.random.default_rng(self.seed)
 
     def fit(self, xyz: np.ndarray) -> np.ndarray | None:
         """Fit this frame's plane and return the heights of the points above it (None: no ground found)."""
