@@ -170,6 +170,22 @@ def test_labels_that_do_not_parse_or_match(tmp_path: Path):
     (tmp_path / "kitti" / "label_2").mkdir(parents=True)
     with pytest.raises(LabelError, match="need calib/ beside label_2/"):
         read_labels(tmp_path / "kitti", names_of(src))
+    # a real calibration and label, then a DontCare line cut short, and a calibration without P2
+    real = shared("kitti-object-openpcdet-pr653/training")
+    (tmp_path / "kitti" / "calib").mkdir()
+    calib = (real / "calib" / "000000.txt").read_text()
+    (tmp_path / "kitti" / "calib" / "000001.txt").write_text(calib)
+    label = (real / "label_2" / "000000.txt").read_text()
+    (tmp_path / "kitti" / "label_2" / "000001.txt").write_text(label + "DontCare -1 -1 -10 606.6\n")
+    with pytest.raises(LabelError, match=r"000001.txt: line 2: a DontCare label without its image box"):
+        read_labels(tmp_path / "kitti", names_of(src))
+    for sub in ("label_2", "calib"):
+        (tmp_path / "kitti2" / sub).mkdir(parents=True)
+    (tmp_path / "kitti2" / "label_2" / "000001.txt").write_text(label)
+    no_p2 = "\n".join(line for line in calib.splitlines() if not line.startswith("P2"))
+    (tmp_path / "kitti2" / "calib" / "000001.txt").write_text(no_p2)
+    with pytest.raises(LabelError, match="lacks R0_rect, Tr_velo_to_cam or P2"):
+        read_labels(tmp_path / "kitti2", names_of(src))
 
 
 def test_some_labels_match_no_frame(tmp_path: Path, caplog):

@@ -318,12 +318,15 @@ def _read_kitti(path: Path, frame_names: list[str]) -> Labels:
         velo_to_cam, p2 = _kitti_calib(calib_dir / f.name)
         dont_care = []
         for lineno, line in enumerate(f.read_text(errors="replace").splitlines(), 1):
-            if line.split()[:1] == ["DontCare"]:
+            words = line.split()
+            if words[:1] == ["DontCare"]:
                 try:
-                    dont_care.append([float(v) for v in line.split()[4:8]])
-                    assert len(dont_care[-1]) == 4
-                except (ValueError, AssertionError):
-                    raise LabelError(f"{f}: line {lineno}: a DontCare label without its image box") from None
+                    box = [float(v) for v in words[4:8]]
+                except ValueError:
+                    box = []
+                if len(box) != 4:
+                    raise LabelError(f"{f}: line {lineno}: a DontCare label without its image box")
+                dont_care.append(box)
         labels.frames[i].view = CameraView(p2 @ velo_to_cam, 2 * float(p2[0, 2]), np.array(dont_care).reshape(-1, 4))
     return labels
 
