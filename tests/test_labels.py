@@ -177,7 +177,9 @@ def test_labels_that_do_not_parse_or_match(tmp_path: Path):
     (tmp_path / "kitti" / "calib" / "000001.txt").write_text(calib)
     label = (real / "label_2" / "000000.txt").read_text()
     (tmp_path / "kitti" / "label_2" / "000001.txt").write_text(label + "DontCare -1 -1 -10 606.6\n")
-    with pytest.raises(LabelError, match=r"000001.txt: line 2: a DontCare label without its image box"):
+    with pytest.raises(
+        LabelError, match=r"000001.txt: line 2: not a kitti label \(a DontCare label without its image box"
+    ):
         read_labels(tmp_path / "kitti", names_of(src))
     for sub in ("label_2", "calib"):
         (tmp_path / "kitti2" / sub).mkdir(parents=True)

@@ -62,9 +62,10 @@ def recording_job(args) -> ClusterSet:
         lf = labels.get(frame.index)
         if lf is None:
             continue
-        view = lf.in_view if lf.view is not None else None
         sets.append(
-            frame_clusters(detector, frame.points, lf.objects, group, Augmenter(rng), cfg.copies, cfg.piece_ratio, view)
+            frame_clusters(
+                detector, frame.points, lf.objects, group, Augmenter(rng), cfg.copies, cfg.piece_ratio, lf.in_view
+            )
         )
     return ClusterSet.concat(sets)
 

@@ -298,11 +298,17 @@ def _read_kitti(path: Path, frame_names: list[str]) -> Labels:
     if not calib_dir.is_dir():
         raise LabelError(f"{label_dir}: KITTI labels are in the camera frame and need calib/ beside label_2/")
 
+    dont_care: dict[Path, list] = {}  # each file's DontCare boxes in the image (left, top, right, bottom)
+
     def parse(w, f):
         if w[0] == "DontCare":
+            box = [float(v) for v in w[4:8]]
+            if len(box) != 4:
+                raise ValueError("a DontCare label without its image box")
+            dont_care.setdefault(f, []).append(box)
             return None
         h, wd, l, x, y, z, ry = (float(v) for v in w[8:15])
-        cam_to_velo = np.linalg.inv(_kitti_calib(calib_dir / f.name)[0])
+        cam_to_velo = _kitti_calib(calib_dir / f.name)[1]
         bottom = np.array([x, y - h / 2, z, 1.0])  # camera y points down: lift to the box centre
         center = (cam_to_velo @ bottom)[:3]
         return LabelBox(
@@ -315,26 +321,16 @@ def _read_kitti(path: Path, frame_names: list[str]) -> Labels:
 
     labels = _per_frame_txt(label_dir, frame_names, parse, "kitti")
     for i, f in _match(sorted(label_dir.glob("*.txt")), frame_names)[0]:
-        velo_to_cam, p2 = _kitti_calib(calib_dir / f.name)
-        dont_care = []
-        for lineno, line in enumerate(f.read_text(errors="replace").splitlines(), 1):
-            words = line.split()
-            if words[:1] == ["DontCare"]:
-                try:
-                    box = [float(v) for v in words[4:8]]
-                except ValueError:
-                    box = []
-                if len(box) != 4:
-                    raise LabelError(f"{f}: line {lineno}: a DontCare label without its image box")
-                dont_care.append(box)
-        labels.frames[i].view = CameraView(p2 @ velo_to_cam, 2 * float(p2[0, 2]), np.array(dont_care).reshape(-1, 4))
+        velo_to_cam, _, p2 = _kitti_calib(calib_dir / f.name)
+        boxes = np.array(dont_care.get(f, []), dtype=float).reshape(-1, 4)
+        labels.frames[i].view = CameraView(p2 @ velo_to_cam, 2 * float(p2[0, 2]), boxes)
     return labels
 
 
 @lru_cache(maxsize=64)
-def _kitti_calib(calib: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(4×4 transform from the Velodyne frame to KITTI's rectified camera frame, 3×4 projection P2 of the left
-    colour camera's image, whose labels these are)."""
+def _kitti_calib(calib: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(4×4 transform from the Velodyne frame to KITTI's rectified camera frame, its inverse, 3×4 projection P2 of
+    the left colour camera's image, whose labels these are)."""
     if not calib.is_file():
         raise LabelError(f"{calib}: missing KITTI calibration for this label file")
     values = {}
@@ -350,4 +346,5 @@ def _kitti_calib(calib: Path) -> tuple[np.ndarray, np.ndarray]:
         p2 = values["P2"].reshape(3, 4)
     except (KeyError, ValueError) as err:
         raise LabelError(f"{calib}: KITTI calibration lacks R0_rect, Tr_velo_to_cam or P2 ({err})") from None
-    return r0 @ tr, p2
+    velo_to_cam = r0 @ tr
+    return velo_to_cam, np.linalg.inv(velo_to_cam), p2
