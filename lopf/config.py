@@ -466,6 +466,11 @@ class FollowingConfig(Strict):
         "covers in this time (a sweep and the pipeline's latency) and then braking at max_decel_mps2 ...",
     )
     corridor_width_m: float = Field(0.7, gt=0, description="... in a corridor this wide ...")
+    corridor_curved: bool = Field(
+        False,
+        description="... that bends along the arc from the robot to the target (the path it drives to them; "
+        "false: straight ahead) ...",
+    )
     corridor_z_m: tuple[float, float] = Field(
         (-0.7, 0.9), description="... between these heights in the sensor frame (m) ..."
     )

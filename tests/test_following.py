@@ -5,7 +5,14 @@ import pytest
 
 from lopf.config import load_config
 from lopf.following.closed_loop import DrivenRobot, closed_loop_sim, run_closed_loop
-from lopf.following.controller import command, corridor_reach, obstacle_distance, safe_speed
+from lopf.following.controller import (
+    MIN_ARC_RADIUS_M,
+    command,
+    corridor_reach,
+    obstacle_distance,
+    path_curvature,
+    safe_speed,
+)
 from lopf.pipeline import Follower
 from lopf.sim.suite import make_scenario
 from lopf.sim.world import Ground
@@ -99,6 +106,42 @@ def test_obstacle_in_the_corridor_stops_forward_motion():
         "state": "tracking",
         "reason": "obstacle",
     }
+
+
+def test_the_curved_corridor_bends_along_the_path_to_the_target():
+    """With `corridor_curved` the corridor follows the arc that leaves the robot straight ahead and passes through
+    the target: what lies on that arc is in the way, what lies straight ahead off it is not; with the target
+    straight ahead (or lost) it is the straight corridor."""
+    curved = CFG.model_copy(update={"corridor_curved": True})
+    target = np.array([1.5, 1.0])  # 34 degrees to the left
+    kappa = path_curvature(target)
+    assert kappa == pytest.approx(2 * 1.0 / (1.5**2 + 1.0**2))
+    r = 1 / kappa
+    box = np.random.default_rng(2).uniform([-0.05, -0.05, -0.3], [0.05, 0.05, 0.3], (30, 3))
+    # on the arc, 1.3 m along it and 0.5 m to the left: outside the straight corridor
+    phi = 1.3 / r
+    on_arc = box + [r * np.sin(phi), r * (1 - np.cos(phi)), 0]
+    assert abs(on_arc[:, 1].mean()) > CFG.corridor_width_m / 2
+    assert obstacle_distance(on_arc, None, CFG, target) == np.inf, "the straight corridor misses it"
+    assert obstacle_distance(on_arc, None, curved, target) == pytest.approx(1.3, abs=0.08), "measured along the arc"
+    # straight ahead, 1.2 m away: in the straight corridor, 0.5 m outside the arc's
+    ahead = box + [1.2, -0.2, 0]
+    assert obstacle_distance(ahead, None, CFG, target) == pytest.approx(1.2, abs=0.08)
+    assert obstacle_distance(ahead, None, curved, target) == np.inf
+    # the target itself, at the end of the arc, is no obstacle
+    assert obstacle_distance(box + [*target, 0], None, curved, target) == np.inf
+    # straight ahead, lost, or behind: the straight corridor
+    for t in (np.array([2.0, 0.0]), None, np.array([-1.0, 0.5])):
+        assert path_curvature(t) == 0.0
+        assert obstacle_distance(ahead, None, curved, t) == obstacle_distance(ahead, None, CFG, t)
+    # a target close beside the robot bends it no tighter than MIN_ARC_RADIUS_M
+    assert path_curvature(np.array([0.3, 0.6])) == pytest.approx(1 / MIN_ARC_RADIUS_M)
+    assert path_curvature(np.array([0.3, -0.6])) == pytest.approx(-1 / MIN_ARC_RADIUS_M)
+    # to the right, mirrored
+    mirrored = on_arc * [1, -1, 1]
+    assert obstacle_distance(mirrored, None, curved, target * [1, -1]) == pytest.approx(1.3, abs=0.08)
+    # behind the robot the corridor stays straight
+    assert obstacle_distance(box - [0.8, 0, 0], None, curved, target, behind=True) == pytest.approx(0.8, abs=0.08)
 
 
 def test_an_obstacle_farther_ahead_slows_the_robot_to_a_speed_it_can_stop_from():

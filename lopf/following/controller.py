@@ -47,13 +47,27 @@ def safe_speed(cfg, obstacle_m: float) -> float:
     return float(a * (np.sqrt(t * t + 2 * free / a) - t))
 
 
+MIN_ARC_RADIUS_M = 0.5  # the curved corridor bends no tighter than this
+
+
+def path_curvature(target_xy: np.ndarray | None) -> float:
+    """The curvature (1/m, left positive) of the arc that leaves the robot straight ahead and passes through the
+    target (sensor frame): the path the robot drives to it, bent no tighter than `MIN_ARC_RADIUS_M` (0: no target,
+    or one behind)."""
+    if target_xy is None or target_xy[0] <= 0:
+        return 0.0
+    x, y = float(target_xy[0]), float(target_xy[1])
+    return float(np.clip(2 * y / max(x * x + y * y, 1e-9), -1 / MIN_ARC_RADIUS_M, 1 / MIN_ARC_RADIUS_M))
+
+
 def obstacle_distance(
     xyz: np.ndarray, ground: np.ndarray | None, cfg, target_xy: np.ndarray | None = None, behind: bool = False
 ) -> float:
     """How far ahead (x, sensor frame; `behind`: how far behind, -x) the nearest obstacle in the safety corridor
     lies: where the corridor, `corridor_width_m` wide, between its heights and out to `corridor_reach`, holds
     `corridor_min_points` non-ground points that are not within `target_clearance_m` of the target (inf: it does
-    not). `xyz`: (N, 3), or a point array (its x, y, z fields)."""
+    not). With `corridor_curved`, the corridor ahead bends along the arc to the target (`path_curvature`) and the
+    distance is measured along it. `xyz`: (N, 3), or a point array (its x, y, z fields)."""
     reach = corridor_reach(cfg)
     if reach <= 0 or len(xyz) == 0:
         return np.inf
@@ -74,6 +88,7 @@ def obstacle_distance(
         -target[0] if behind else target[0],
         target[1],
         float(cfg.target_clearance_m),
+        path_curvature(target_xy) if cfg.corridor_curved and not behind else 0.0,
     )
     k = cfg.corridor_min_points
     if len(ahead) < k:
@@ -82,17 +97,27 @@ def obstacle_distance(
 
 
 @njit(cache=True)
-def _in_corridor(x, y, z, ground, length, half_width, z_lo, z_hi, tx, ty, clearance):
-    """How far ahead each point in the corridor lies that is not ground (ground empty: none is) nor within
-    clearance of (tx, ty)."""
+def _in_corridor(x, y, z, ground, length, half_width, z_lo, z_hi, tx, ty, clearance, curvature):
+    """How far along the path (straight ahead, or the arc of `curvature`) each point in the corridor lies that is
+    not ground (ground empty: none is) nor within clearance of (tx, ty)."""
     out = np.empty(len(x))
     count = 0
+    radius = 1.0 / abs(curvature) if curvature != 0.0 else 0.0
+    side = 1.0 if curvature >= 0.0 else -1.0
     for i in range(len(x)):
         if len(ground) and ground[i]:
             continue
-        if 0.05 < x[i] < length and abs(y[i]) < half_width and z_lo < z[i] < z_hi:
+        if not z_lo < z[i] < z_hi:
+            continue
+        if radius == 0.0:
+            along, off = x[i], abs(y[i])
+        else:  # about the arc's centre (0, radius), the turn mirrored to the left
+            yy = side * y[i]
+            along = radius * np.arctan2(x[i], radius - yy)  # arc length to the point's angle, 0 to pi radius
+            off = abs(np.hypot(x[i], radius - yy) - radius)
+        if 0.05 < along < length and off < half_width:
             if np.hypot(x[i] - tx, y[i] - ty) > clearance:
-                out[count] = x[i]
+                out[count] = along
                 count += 1
     return out[:count]
 
