@@ -131,7 +131,7 @@ def test_the_curved_corridor_bends_along_the_path_to_the_target():
     # the target itself, at the end of the arc, is no obstacle
     assert obstacle_distance(box + [*target, 0], None, curved, target) == np.inf
     # straight ahead, lost, or behind: the straight corridor
-    for t in (np.array([2.0, 0.0]), None, np.array([-1.0, 0.5])):
+    for t in (np.array([2.0, 0.0]), np.array([2.0, 1e-9]), None, np.array([-1.0, 0.5])):
         assert path_curvature(t) == 0.0
         assert obstacle_distance(ahead, None, curved, t) == obstacle_distance(ahead, None, CFG, t)
     # a target close beside the robot bends it no tighter than MIN_ARC_RADIUS_M

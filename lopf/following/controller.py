@@ -47,17 +47,21 @@ def safe_speed(cfg, obstacle_m: float) -> float:
     return float(a * (np.sqrt(t * t + 2 * free / a) - t))
 
 
-MIN_ARC_RADIUS_M = 0.5  # the curved corridor bends no tighter than this
+MIN_ARC_RADIUS_M = 0.5  # the curved corridor bends no tighter than this ...
+MAX_ARC_RADIUS_M = 1000.0  # ... and one flatter than this is straight
 
 
 def path_curvature(target_xy: np.ndarray | None) -> float:
     """The curvature (1/m, left positive) of the arc that leaves the robot straight ahead and passes through the
     target (sensor frame): the path the robot drives to it, bent no tighter than `MIN_ARC_RADIUS_M` (0: no target,
-    or one behind)."""
+    one behind, or one so nearly straight ahead that the arc's radius would exceed `MAX_ARC_RADIUS_M`)."""
     if target_xy is None or target_xy[0] <= 0:
         return 0.0
     x, y = float(target_xy[0]), float(target_xy[1])
-    return float(np.clip(2 * y / max(x * x + y * y, 1e-9), -1 / MIN_ARC_RADIUS_M, 1 / MIN_ARC_RADIUS_M))
+    kappa = 2 * y / max(x * x + y * y, 1e-9)
+    if abs(kappa) < 1 / MAX_ARC_RADIUS_M:
+        return 0.0
+    return float(np.clip(kappa, -1 / MIN_ARC_RADIUS_M, 1 / MIN_ARC_RADIUS_M))
 
 
 def obstacle_distance(
