@@ -104,6 +104,13 @@ class ClusterConfig(Strict):
         description="dp-means centres closer than this are one person cut in two (two people's centres stand a "
         "body's width apart; 0: never merged)",
     )
+    join_m: float = Field(
+        0.38,
+        ge=0,
+        description="clusters whose centres stand closer than this on the ground are one body cut in two (legs "
+        "below torso, a split that left two pieces side by side) and are joined, where the whole still fits the size "
+        "limits (0: never joined)",
+    )
     min_points: int = Field(10, ge=1, description="smaller clusters are dropped")
     max_points: int = Field(4096, ge=1, description="larger clusters are dropped")
     min_height_m: float = Field(0.3, ge=0, description="cluster box height range")

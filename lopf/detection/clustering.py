@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from lopf.detection import cluster_kernels as ck
 
@@ -86,6 +88,7 @@ class Clusterer:
         dpmeans_lambda_m=0.45,
         split_min_width_m=0.7,
         dpmeans_merge_m=0.38,
+        join_m=0.38,
         min_points=10,
         max_points=4096,
         min_height_m=0.3,
@@ -99,6 +102,7 @@ class Clusterer:
     ):
         self.tol, self.tol_per_m = tolerance_m, tolerance_per_m
         self.lam, self.split_min_width, self.merge = dpmeans_lambda_m, split_min_width_m, dpmeans_merge_m
+        self.join = join_m
         self.min_points, self.max_points = min_points, max_points
         self.min_height, self.max_height, self.max_width = min_height_m, max_height_m, max_width_m
         self.min_top, self.max_top, self.min_thickness = min_top_m, max_top_m, min_thickness_m
@@ -143,6 +147,8 @@ class Clusterer:
                 k = int((~small).sum())
             stats = ck.box_stats(p, lab, k)
             boxes = _boxes(stats)
+        if self.join > 0 and k > 1:
+            lab, k, stats, boxes = self._join(p, lab, k, stats, boxes)
         cnt, thick = stats[0], stats[5]
         ok = (cnt <= self.max_points) & (boxes.size[:, 2] >= self.min_height) & (boxes.size[:, 2] <= self.max_height)
         ok &= np.maximum(boxes.size[:, 0], boxes.size[:, 1]) <= self.max_width
@@ -156,6 +162,32 @@ class Clusterer:
         if again is not None:
             retried[out[again & (out >= 0)]] = True
         return out, Boxes(boxes.centroid[ok], boxes.size[ok], boxes.yaw[ok]), retried
+
+    def _join(self, p: np.ndarray, lab: np.ndarray, k: int, stats, boxes: Boxes):
+        """Clusters whose box centres stand closer than `join_m` on the ground joined into one (a body cut in
+        two: its legs below its torso, or two pieces side by side that a split left), unless the whole would be
+        wider than `max_width_m`, taller than `max_height_m` or hold more than `max_points`. Returns (labels, k,
+        stats, boxes)."""
+        xy = boxes.centroid[:, :2]
+        d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
+        a, b = np.nonzero(np.triu(d2 < self.join * self.join, 1))
+        if len(a) == 0:
+            return lab, k, stats, boxes
+        pairs = coo_matrix((np.ones(len(a)), (a, b)), shape=(k, k))
+        comp = connected_components(pairs, directed=False)[1].astype(np.int64)
+        kc = int(comp.max()) + 1
+        joined = ck.box_stats(p, comp[lab], kc)
+        size = joined[4] - joined[3]
+        too_big = (np.maximum(size[:, 0], size[:, 1]) > self.max_width) | (size[:, 2] > self.max_height)
+        too_big |= joined[0] > self.max_points
+        if too_big.any():  # those stay apart
+            comp = np.where(too_big[comp], kc + np.arange(k), comp)
+            comp = np.unique(comp, return_inverse=True)[1].astype(np.int64)
+            kc = int(comp.max()) + 1
+            if kc == k:
+                return lab, k, stats, boxes
+            joined = ck.box_stats(p, comp[lab], kc)
+        return comp[lab], kc, joined, _boxes(joined)
 
     def _retry(self, xyz: np.ndarray, nb, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Labels with the points of clusters too large or too wide to hold people (wider along x or y than two
