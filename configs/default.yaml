@@ -36,7 +36,7 @@ clustering:
   dpmeans_lambda_m: 0.45  # dp-means splits clusters wider than one person
   split_min_width_m: 0.7  # only clusters at least this wide are split
   dpmeans_merge_m: 0.38  # dp-means centres closer than this are one person cut in two (two people's centres stand a body's width apart; 0: never merged)
-  join_m: 0.38  # clusters whose centres stand closer than this on the ground are one body cut in two (legs below torso, a split that left two pieces side by side) and are joined, where the whole still fits the size limits (0: never joined)
+  join_m: 0.0  # clusters whose centres stand closer than this on the ground are one body cut in two (legs below torso, a split that left two pieces side by side) and are joined, where the whole still fits the size limits (0: never joined; 0.38 measured)
   min_points: 10  # smaller clusters are dropped
   max_points: 4096  # larger clusters are dropped
   min_height_m: 0.3  # cluster box height range

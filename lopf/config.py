@@ -105,11 +105,11 @@ class ClusterConfig(Strict):
         "body's width apart; 0: never merged)",
     )
     join_m: float = Field(
-        0.38,
+        0.0,
         ge=0,
         description="clusters whose centres stand closer than this on the ground are one body cut in two (legs "
         "below torso, a split that left two pieces side by side) and are joined, where the whole still fits the size "
-        "limits (0: never joined)",
+        "limits (0: never joined; 0.38 measured)",
     )
     min_points: int = Field(10, ge=1, description="smaller clusters are dropped")
     max_points: int = Field(4096, ge=1, description="larger clusters are dropped")

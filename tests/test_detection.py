@@ -331,7 +331,7 @@ def test_a_person_walking_beside_another_is_one_cluster():
 def _cut_and_shared(det, scenario: str, seeds, every: int = 10) -> tuple[int, int, int]:
     """(people in view with 100 points or more, those cut into more than one cluster, clusters whose points are
     two people's: the second holds 30% as many as the first) over frames of a scenario."""
-    seen = cut = shared = 0
+    seen = cut = mixed = 0
     for seed in seeds:
         sim = Simulation(make_scenario(scenario, seed=seed))
         for i in range(5, min(sim.spec.frames, 300), every):
@@ -344,30 +344,31 @@ def _cut_and_shared(det, scenario: str, seeds, every: int = 10) -> tuple[int, in
                 ids, n = np.unique(inst[seg.labels == c], return_counts=True)
                 own = int(ids[np.argmax(n)])
                 owned[own] = owned.get(own, 0) + 1
-                shared += int(own in people and np.sum(np.isin(ids, people) & (ids != own) & (n > 0.3 * n.max())))
+                mixed += int(own in people and np.sum(np.isin(ids, people) & (ids != own) & (n > 0.3 * n.max())))
             for p in people:
                 if (frame.points["instance"] == p).sum() >= 100:
                     seen += 1
                     cut += owned.get(p, 0) > 1
-    return seen, cut, shared
+    return seen, cut, mixed
 
 
 def test_pieces_of_one_body_are_joined():
-    """Clusters whose centres stand closer than join_m (0.38 m) on the ground are one body: legs below a torso
-    that a gap between beams cut apart, or two pieces side by side that a split left (a passer-by close to the
-    sensor came out as two people 0.15 m apart). In crowds and cluttered rooms people cut in two become rarer,
-    two people share a cluster no more often, and two people side by side stay two."""
+    """Clusters whose centres stand closer than join_m (0.38 m; off by default) on the ground are one body: legs
+    below a torso that a gap between beams cut apart, or two pieces side by side that a split left (a passer-by
+    close to the sensor came out as two people 0.15 m apart). In crowds and cluttered rooms people cut in two
+    become rarer, two people share a cluster no more often, and two people shoulder to shoulder stay two."""
     counts = {}
     for join in (0.38, 0.0):
         det = Detector.from_config(load_config(None, {"clustering": {"join_m": join}}), front_end_only=True)
         counts[join] = [_cut_and_shared(det, s, (0, 1)) for s in ("crowd", "cluttered-4")]
-    for (seen, cut, shared), (_, cut_before, shared_before) in zip(counts[0.38], counts[0.0], strict=True):
-        assert cut < cut_before and shared <= shared_before, counts
+    for (_, cut, mixed), (_, cut_before, mixed_before) in zip(counts[0.38], counts[0.0], strict=True):
+        assert cut < cut_before and mixed <= mixed_before, counts
     # shoulder to shoulder, 0.5 m between their centres
     people = [PersonSpec(id=k + 1, path=[(2.0, 0.25 * (1 if k else -1))], pauses=[0.0], build=1.0) for k in range(2)]
     spec = ScenarioSpec(name="pair", frames=1, extent=(-10, 10, -10, 10), people=people, robot=RobotSpec(), target_id=1)
     frame, _ = Simulation(spec).frame(0)
-    seg = Detector(None).segment(frame.points)
+    det = Detector.from_config(load_config(None, {"clustering": {"join_m": 0.38}}), front_end_only=True)
+    seg = det.segment(frame.points)
     inst = frame.points["instance"][seg.index]
     owners = {int(np.bincount(inst[seg.labels == c]).argmax()) for c in range(len(seg.boxes.yaw))}
     assert {1, 2} <= owners

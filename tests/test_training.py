@@ -114,9 +114,13 @@ def test_a_small_piece_of_a_person_can_be_labelled_not_a_person():
     """A person's points may fall into two clusters: with dataset.piece_ratio, one holding under that share of
     the person's largest cluster (15 points beside 227) is a "person piece", not a person; half a person split
     off the other half (603 points beside 1,316, as dp-means cuts it without dpmeans_merge_m) stays one; by
-    default every cluster of a person is one."""
-    detector = Detector.from_config(LopfConfig(), front_end_only=True)
+    default every cluster of a person is one. (Both are pieces that clustering.join_m, when set, joins to their
+    bodies.)"""
+    apart = {"join_m": 0.0}  # the default
+    detector = Detector.from_config(load_config(None, {"clustering": apart}), front_end_only=True)
     frame, _ = Simulation(make_scenario("crossing", seed=3, frames=60)).frame(40)
+    joined = Detector.from_config(load_config(None, {"clustering": {"join_m": 0.38}}), front_end_only=True)
+    assert "person piece" not in frame_clusters(joined, frame.points, "instances", group=0, piece_ratio=0.25).kind
     every = frame_clusters(detector, frame.points, "instances", group=0)
     main = frame_clusters(detector, frame.points, "instances", group=0, piece_ratio=0.25)
     piece = np.flatnonzero(main.kind == "person piece")
@@ -125,7 +129,8 @@ def test_a_small_piece_of_a_person_can_be_labelled_not_a_person():
     n = np.diff(main.offsets)
     assert n[piece[0]] < 0.25 * n[main.y == 1].min()
     frame, _ = Simulation(make_scenario("side-by-side", seed=1, frames=1)).frame(0)
-    cutting = Detector.from_config(load_config(None, {"clustering": {"dpmeans_merge_m": 0}}), front_end_only=True)
+    cuts = {"clustering": {"dpmeans_merge_m": 0, **apart}}
+    cutting = Detector.from_config(load_config(None, cuts), front_end_only=True)
     halves = frame_clusters(cutting, frame.points, "instances", group=0, piece_ratio=0.25)  # one person in halves
     assert halves.y.sum() == frame_clusters(cutting, frame.points, "instances", group=0).y.sum() == 3
     assert frame_clusters(detector, frame.points, "instances", group=0).y.sum() == 2  # merged, they are one

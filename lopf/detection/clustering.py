@@ -88,7 +88,7 @@ class Clusterer:
         dpmeans_lambda_m=0.45,
         split_min_width_m=0.7,
         dpmeans_merge_m=0.38,
-        join_m=0.38,
+        join_m=0.0,
         min_points=10,
         max_points=4096,
         min_height_m=0.3,
