@@ -295,46 +295,13 @@ def test_two_people_side_by_side_become_two_clusters():
     assert {1, 2} <= owners
 
 
-def test_a_person_walking_beside_another_is_one_cluster():
-    """dp-means on a pair walking side by side: the farthest points open a centre in each half of one person,
-    and that person came out as two clusters 0.3 m apart, each with a track of its own. Centres closer than
-    dpmeans_merge_m are one person: over side-by-side seeds 0-5 (every tenth frame), people cut in two fall
-    from 7% of the views (25 of 359) to 1% (4), and two people share a cluster no more often."""
-    counts = {}
-    for merge in (0.38, 0.0):
-        over = {"clustering": {"dpmeans_merge_m": merge, "join_m": 0.0}}  # dp-means alone
-        det = Detector.from_config(load_config(None, over), front_end_only=True)
-        seen = cut = shared = 0
-        for seed in range(6):
-            sim = Simulation(make_scenario("side-by-side", seed=seed))
-            for i in range(5, sim.spec.frames, 10):
-                frame, rec = sim.frame(i)
-                people = [o["id"] for o in rec["objects"] if o["class"] == "person"]
-                seg = det.segment(frame.points)
-                inst = frame.points["instance"][seg.index]
-                clusters: dict[int, int] = {}
-                for c in range(len(seg.boxes.yaw)):
-                    ids, n = np.unique(inst[seg.labels == c], return_counts=True)
-                    own = int(ids[np.argmax(n)])
-                    clusters[own] = clusters.get(own, 0) + 1
-                    shared += int(own in people and np.sum(np.isin(ids, people) & (ids != own) & (n > 0.3 * n.max())))
-                for p in people:
-                    if (frame.points["instance"] == p).sum() >= 100:
-                        seen += 1
-                        cut += clusters.get(p, 0) > 1
-        counts[merge] = (seen, cut, shared)
-    (seen, cut, shared), (_, cut_before, shared_before) = counts[0.38], counts[0.0]
-    assert cut <= 0.025 * seen and cut_before >= 3 * max(cut, 1), counts
-    assert shared <= shared_before, counts
-
-
-def _cut_and_shared(det, scenario: str, seeds, every: int = 10) -> tuple[int, int, int]:
+def _cut_and_shared(det, scenario: str, seeds, upto: int | None = 300) -> tuple[int, int, int]:
     """(people in view with 100 points or more, those cut into more than one cluster, clusters whose points are
-    two people's: the second holds 30% as many as the first) over frames of a scenario."""
+    two people's: the second holds 30% as many as the first) over every tenth frame of a scenario (up to `upto`)."""
     seen = cut = mixed = 0
     for seed in seeds:
         sim = Simulation(make_scenario(scenario, seed=seed))
-        for i in range(5, min(sim.spec.frames, 300), every):
+        for i in range(5, min(sim.spec.frames, upto or sim.spec.frames), 10):
             frame, rec = sim.frame(i)
             people = [o["id"] for o in rec["objects"] if o["class"] == "person"]
             seg = det.segment(frame.points)
@@ -350,6 +317,21 @@ def _cut_and_shared(det, scenario: str, seeds, every: int = 10) -> tuple[int, in
                     seen += 1
                     cut += owned.get(p, 0) > 1
     return seen, cut, mixed
+
+
+def test_a_person_walking_beside_another_is_one_cluster():
+    """dp-means on a pair walking side by side: the farthest points open a centre in each half of one person,
+    and that person came out as two clusters 0.3 m apart, each with a track of its own. Centres closer than
+    dpmeans_merge_m are one person: over side-by-side seeds 0-5 (every tenth frame), people cut in two fall
+    from 7% of the views (25 of 359) to 1% (4), and two people share a cluster no more often."""
+    counts = {}
+    for merge in (0.38, 0.0):
+        over = {"clustering": {"dpmeans_merge_m": merge, "join_m": 0.0}}  # dp-means alone
+        det = Detector.from_config(load_config(None, over), front_end_only=True)
+        counts[merge] = _cut_and_shared(det, "side-by-side", range(6), upto=None)
+    (seen, cut, shared), (_, cut_before, shared_before) = counts[0.38], counts[0.0]
+    assert cut <= 0.025 * seen and cut_before >= 3 * max(cut, 1), counts
+    assert shared <= shared_before, counts
 
 
 def test_pieces_of_one_body_are_joined():
