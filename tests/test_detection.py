@@ -554,8 +554,11 @@ def detector():
     return Detector.from_config(LopfConfig())
 
 
+@pytest.mark.parametrize("join", [False, True])
 @pytest.mark.parametrize("case", ["empty", "one point", "nan and inf", "all ground", "half a million points"])
-def test_bad_frames_give_empty_or_plausible_results(detector, case):
+def test_bad_frames_give_empty_or_plausible_results(detector, case, join):
+    if join:  # pieces joined too (clustering.join_m)
+        detector = Detector.from_config(load_config(None, {"clustering": {"join_m": 0.38}}))
     if case == "empty":
         pts = make_points(np.zeros((0, 3)))
     elif case == "one point":

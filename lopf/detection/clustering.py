@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from lopf.detection import cluster_kernels as ck
 
@@ -168,12 +169,10 @@ class Clusterer:
         two: its legs below its torso, or two pieces side by side that a split left), unless the whole would be
         wider than `max_width_m`, taller than `max_height_m` or hold more than `max_points`. Returns (labels, k,
         stats, boxes)."""
-        xy = boxes.centroid[:, :2]
-        d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
-        a, b = np.nonzero(np.triu(d2 < self.join * self.join, 1))
-        if len(a) == 0:
+        close = cKDTree(boxes.centroid[:, :2]).query_pairs(self.join, output_type="ndarray")
+        if len(close) == 0:
             return lab, k, stats, boxes
-        pairs = coo_matrix((np.ones(len(a)), (a, b)), shape=(k, k))
+        pairs = coo_matrix((np.ones(len(close)), (close[:, 0], close[:, 1])), shape=(k, k))
         comp = connected_components(pairs, directed=False)[1].astype(np.int64)
         kc = int(comp.max()) + 1
         joined = ck.box_stats(p, comp[lab], kc)
