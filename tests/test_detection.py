@@ -284,15 +284,20 @@ def test_the_detectors_splits_are_dp_means_cluster_by_cluster():
     assert seen >= 2
 
 
-def test_two_people_side_by_side_become_two_clusters():
-    people = [PersonSpec(id=k + 1, path=[(2.0, 0.35 * (1 if k else -1))], pauses=[0.0], build=1.0) for k in range(2)]
+def _owners_of_a_pair(det, apart_m: float) -> set[int]:
+    """The people (ids 1 and 2, standing 2 m ahead, `apart_m` between their centres) who own most of the points of
+    some cluster."""
+    half = apart_m / 2
+    people = [PersonSpec(id=k + 1, path=[(2.0, half * (1 if k else -1))], pauses=[0.0], build=1.0) for k in range(2)]
     spec = ScenarioSpec(name="pair", frames=1, extent=(-10, 10, -10, 10), people=people, robot=RobotSpec(), target_id=1)
     frame, _ = Simulation(spec).frame(0)
-    det = Detector(None)
     seg = det.segment(frame.points)
     inst = frame.points["instance"][seg.index]
-    owners = {int(np.bincount(inst[seg.labels == c]).argmax()) for c in range(len(seg.boxes.yaw))}
-    assert {1, 2} <= owners
+    return {int(np.bincount(inst[seg.labels == c]).argmax()) for c in range(len(seg.boxes.yaw))}
+
+
+def test_two_people_side_by_side_become_two_clusters():
+    assert {1, 2} <= _owners_of_a_pair(Detector(None), 0.7)
 
 
 def _cut_and_shared(det, scenario: str, seeds, upto: int | None = 300) -> tuple[int, int, int]:
@@ -346,14 +351,8 @@ def test_pieces_of_one_body_are_joined():
     for (_, cut, mixed), (_, cut_before, mixed_before) in zip(counts[0.38], counts[0.0], strict=True):
         assert cut < cut_before and mixed <= mixed_before, counts
     # shoulder to shoulder, 0.5 m between their centres
-    people = [PersonSpec(id=k + 1, path=[(2.0, 0.25 * (1 if k else -1))], pauses=[0.0], build=1.0) for k in range(2)]
-    spec = ScenarioSpec(name="pair", frames=1, extent=(-10, 10, -10, 10), people=people, robot=RobotSpec(), target_id=1)
-    frame, _ = Simulation(spec).frame(0)
     det = Detector.from_config(load_config(None, {"clustering": {"join_m": 0.38}}), front_end_only=True)
-    seg = det.segment(frame.points)
-    inst = frame.points["instance"][seg.index]
-    owners = {int(np.bincount(inst[seg.labels == c]).argmax()) for c in range(len(seg.boxes.yaw))}
-    assert {1, 2} <= owners
+    assert {1, 2} <= _owners_of_a_pair(det, 0.5)
 
 
 def test_size_filters_drop_walls_and_keep_people():
@@ -554,11 +553,16 @@ def detector():
     return Detector.from_config(LopfConfig())
 
 
+@pytest.fixture(scope="module")
+def joining_detector():
+    return Detector.from_config(load_config(None, {"clustering": {"join_m": 0.38}}))
+
+
 @pytest.mark.parametrize("join", [False, True])
 @pytest.mark.parametrize("case", ["empty", "one point", "nan and inf", "all ground", "half a million points"])
-def test_bad_frames_give_empty_or_plausible_results(detector, case, join):
+def test_bad_frames_give_empty_or_plausible_results(detector, joining_detector, case, join):
     if join:  # pieces joined too (clustering.join_m)
-        detector = Detector.from_config(load_config(None, {"clustering": {"join_m": 0.38}}))
+        detector = joining_detector
     if case == "empty":
         pts = make_points(np.zeros((0, 3)))
     elif case == "one point":

@@ -116,8 +116,7 @@ def test_a_small_piece_of_a_person_can_be_labelled_not_a_person():
     off the other half (603 points beside 1,316, as dp-means cuts it without dpmeans_merge_m) stays one; by
     default every cluster of a person is one. (Both are pieces that clustering.join_m, when set, joins to their
     bodies.)"""
-    apart = {"join_m": 0.0}  # the default
-    detector = Detector.from_config(load_config(None, {"clustering": apart}), front_end_only=True)
+    detector = Detector.from_config(LopfConfig(), front_end_only=True)  # join_m 0: pieces apart
     frame, _ = Simulation(make_scenario("crossing", seed=3, frames=60)).frame(40)
     joined = Detector.from_config(load_config(None, {"clustering": {"join_m": 0.38}}), front_end_only=True)
     assert "person piece" not in frame_clusters(joined, frame.points, "instances", group=0, piece_ratio=0.25).kind
@@ -129,8 +128,7 @@ def test_a_small_piece_of_a_person_can_be_labelled_not_a_person():
     n = np.diff(main.offsets)
     assert n[piece[0]] < 0.25 * n[main.y == 1].min()
     frame, _ = Simulation(make_scenario("side-by-side", seed=1, frames=1)).frame(0)
-    cuts = {"clustering": {"dpmeans_merge_m": 0, **apart}}
-    cutting = Detector.from_config(load_config(None, cuts), front_end_only=True)
+    cutting = Detector.from_config(load_config(None, {"clustering": {"dpmeans_merge_m": 0}}), front_end_only=True)
     halves = frame_clusters(cutting, frame.points, "instances", group=0, piece_ratio=0.25)  # one person in halves
     assert halves.y.sum() == frame_clusters(cutting, frame.points, "instances", group=0).y.sum() == 3
     assert frame_clusters(detector, frame.points, "instances", group=0).y.sum() == 2  # merged, they are one
